@@ -28,7 +28,7 @@ _SQRT_PI_2 = math.sqrt(math.pi / 2.0)
 ERF_SATURATED = 6.0  # |z| beyond this many sigmas: erf(z / sqrt 2) = +-1 to 2e-9
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def rising_crossing(w, lo, k, level):
     """The rising edge's crossing of `level` before the peak bin k, searched back from k down to bin
     lo (exclusive: the segment start or the previous echo's peak): the fractional bin index t with
@@ -70,6 +70,65 @@ def rising_crossing(w, lo, k, level):
     return q + t
 
 
+@numba.njit(cache=True, inline="always")
+def segment_peaks(w, o, e, bin0, lo_prev, thr, half, wlen_half, noise, prom_frac, bm, timing, cfd_fraction, sig,
+                  out_rng, out_amp, n):
+    """The echoes of one segment w[o:e] (absolute range bin of w[o]: bin0), appended to out_rng /
+    out_amp from index n; returns the new count. See find_peaks."""
+    tiny = 1e-300
+    cfd_off = sig * math.sqrt(-2.0 * math.log(cfd_fraction))
+    lo = o if lo_prev < 0 else lo_prev
+    for k in range(o + 1, e - 1):
+        x = w[k]
+        if x <= thr or x <= w[k - 1] or x < w[k + 1]:
+            continue
+        ok = True
+        for q in range(max(o, k - half), min(e, k + half + 1)):
+            if w[q] > x:
+                ok = False
+                break
+        if not ok:
+            continue
+        i_min = max(o, k - wlen_half)
+        i_max = min(e - 1, k + wlen_half)
+        lmin = x
+        q = k
+        while q >= i_min and w[q] <= x:
+            if w[q] < lmin:
+                lmin = w[q]
+            q -= 1
+        rmin = x
+        q = k
+        while q <= i_max and w[q] <= x:
+            if w[q] < rmin:
+                rmin = w[q]
+            q += 1
+        prom = x - max(lmin, rmin)
+        if prom < max(3.0 * noise, prom_frac * x):
+            continue
+        lm = math.log(max(w[k - 1], tiny))
+        l0 = math.log(max(x, tiny))
+        lp = math.log(max(w[k + 1], tiny))
+        den = lm - 2.0 * l0 + lp
+        d = 0.5 * (lm - lp) / den if den < 0 else 0.0
+        d = min(1.0, max(-1.0, d))
+        a_pk = math.exp(l0 - 0.25 * (lm - lp) * d)
+        r = (bin0 + (k - o) + d) * bm
+        if timing == 1:
+            tc = rising_crossing(w, lo, k, cfd_fraction * a_pk)
+            if tc >= 0.0:
+                r = (bin0 + (tc - o)) * bm + cfd_off
+        elif timing == 2:
+            tc = rising_crossing(w, lo, k, thr)
+            if tc >= 0.0:
+                r = (bin0 + (tc - o)) * bm + sig * math.sqrt(2.0 * math.log(max(a_pk / thr, 1.0)))
+        out_rng[n] = r
+        out_amp[n] = a_pk
+        n += 1
+        lo = k
+    return n
+
+
 @numba.njit(cache=True)
 def find_peaks(w, seg_offset, seg_len, seg_bin0, seg_pulse, thr, half, wlen_half, noise, prom_frac, bm,
                timing=0, cfd_fraction=0.5, sig=0.0):
@@ -89,104 +148,84 @@ def find_peaks(w, seg_offset, seg_len, seg_bin0, seg_pulse, thr, half, wlen_half
     amp = np.empty(cap)
     sg = np.empty(cap, np.int64)
     n = 0
-    tiny = 1e-300
-    cfd_off = sig * math.sqrt(-2.0 * math.log(cfd_fraction))
     for g in range(len(seg_offset)):
         o = seg_offset[g]
-        e = o + seg_len[g]  # exclusive
-        lo = o
-        for k in range(o + 1, e - 1):
-            x = w[k]
-            if x <= thr or x <= w[k - 1] or x < w[k + 1]:
-                continue
-            ok = True
-            for q in range(max(o, k - half), min(e, k + half + 1)):
-                if w[q] > x:
-                    ok = False
-                    break
-            if not ok:
-                continue
-            i_min = max(o, k - wlen_half)
-            i_max = min(e - 1, k + wlen_half)
-            lmin = x
-            q = k
-            while q >= i_min and w[q] <= x:
-                if w[q] < lmin:
-                    lmin = w[q]
-                q -= 1
-            rmin = x
-            q = k
-            while q <= i_max and w[q] <= x:
-                if w[q] < rmin:
-                    rmin = w[q]
-                q += 1
-            prom = x - max(lmin, rmin)
-            if prom < max(3.0 * noise, prom_frac * x):
-                continue
-            lm = math.log(max(w[k - 1], tiny))
-            l0 = math.log(max(x, tiny))
-            lp = math.log(max(w[k + 1], tiny))
-            den = lm - 2.0 * l0 + lp
-            d = 0.5 * (lm - lp) / den if den < 0 else 0.0
-            d = min(1.0, max(-1.0, d))
-            a_pk = math.exp(l0 - 0.25 * (lm - lp) * d)
-            r = (seg_bin0[g] + (k - o) + d) * bm
-            if timing == 1:
-                tc = rising_crossing(w, lo, k, cfd_fraction * a_pk)
-                if tc >= 0.0:
-                    r = (seg_bin0[g] + (tc - o)) * bm + cfd_off
-            elif timing == 2:
-                tc = rising_crossing(w, lo, k, thr)
-                if tc >= 0.0:
-                    r = (seg_bin0[g] + (tc - o)) * bm + sig * math.sqrt(2.0 * math.log(max(a_pk / thr, 1.0)))
-            row[n] = seg_pulse[g]
-            rng[n] = r
-            amp[n] = a_pk
-            sg[n] = g
-            n += 1
-            lo = k
+        n1 = segment_peaks(w, o, o + seg_len[g], seg_bin0[g], -1, thr, half, wlen_half, noise, prom_frac, bm,
+                           timing, cfd_fraction, sig, rng, amp, n)
+        for i in range(n, n1):
+            row[i] = seg_pulse[g]
+            sg[i] = g
+        n = n1
     return row, rng, amp, sg, n
 
 
 # ------------------------------------------------------------------------------ rays and casting
+@numba.njit(cache=True, inline="always")
+def beam_axes_l(az, el):
+    """Boresight b and the beam's transverse axes e_az, e_el in L (lidarsim.beam.subray_directions_l)."""
+    sa, ca = math.sin(az), math.cos(az)
+    se, ce = math.sin(el), math.cos(el)
+    return sa * ce, se, ca * ce, ca, 0.0, -sa, -se * sa, ce, -se * ca
+
+
 @numba.njit(cache=True, parallel=True)
-def subray_rays(az, el, R, org, off, origin_render):
-    """Sub-ray directions in the MRF for P pulses x N offsets (lidarsim.beam.subray_directions_l, then
-    R_mrf_lidar), in float64 (M, 3), and the float32 render-frame rays Mitsuba traces (SoA)."""
+def beam_axes_mrf(az, el, R, org, origin_render):
+    """Per pulse the boresight and transverse axes rotated into the MRF, (P, 3) float64 each (a sub-
+    ray's direction is normalise(b + u e_az + v e_el) with its transverse offset (u, v)), and the
+    float32 per-pulse rays Mitsuba expands into sub-rays inside its kernel: (12, P) = origin (render
+    frame), b, e_az, e_el."""
     P = len(az)
-    N = off.shape[0]
-    M = P * N
-    d = np.empty((M, 3))
-    ox = np.empty(M, np.float32)
-    oy = np.empty(M, np.float32)
-    oz = np.empty(M, np.float32)
-    dx = np.empty(M, np.float32)
-    dy = np.empty(M, np.float32)
-    dz = np.empty(M, np.float32)
+    B = np.empty((P, 3))
+    A = np.empty((P, 3))
+    E = np.empty((P, 3))
+    f32 = np.empty((12, P), np.float32)
     for p in numba.prange(P):
-        sa, ca = math.sin(az[p]), math.cos(az[p])
-        se, ce = math.sin(el[p]), math.cos(el[p])
-        b0, b1, b2 = sa * ce, se, ca * ce  # boresight in L
-        a0, a1, a2 = ca, 0.0, -sa  # e_az
-        e0, e1, e2 = -se * sa, ce, -se * ca  # e_el
-        o0 = org[p, 0] - origin_render[0]
-        o1 = org[p, 1] - origin_render[1]
-        o2 = org[p, 2] - origin_render[2]
-        for j in range(N):
-            u, v = off[j, 0], off[j, 1]
-            l0 = b0 + u * a0 + v * e0
-            l1 = b1 + u * a1 + v * e1
-            l2 = b2 + u * a2 + v * e2
-            nrm = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
-            l0 /= nrm
-            l1 /= nrm
-            l2 /= nrm
-            i = p * N + j
-            for c in range(3):
-                d[i, c] = R[p, c, 0] * l0 + R[p, c, 1] * l1 + R[p, c, 2] * l2
-            ox[i], oy[i], oz[i] = o0, o1, o2
-            dx[i], dy[i], dz[i] = d[i, 0], d[i, 1], d[i, 2]
-    return d, ox, oy, oz, dx, dy, dz
+        b0, b1, b2, a0, a1, a2, e0, e1, e2 = beam_axes_l(az[p], el[p])
+        for c in range(3):
+            B[p, c] = R[p, c, 0] * b0 + R[p, c, 1] * b1 + R[p, c, 2] * b2
+            A[p, c] = R[p, c, 0] * a0 + R[p, c, 1] * a1 + R[p, c, 2] * a2
+            E[p, c] = R[p, c, 0] * e0 + R[p, c, 1] * e1 + R[p, c, 2] * e2
+            f32[c, p] = org[p, c] - origin_render[c]
+            f32[3 + c, p] = B[p, c]
+            f32[6 + c, p] = A[p, c]
+            f32[9 + c, p] = E[p, c]
+    return B, A, E, f32
+
+
+@numba.njit(cache=True, inline="always")
+def refine_one(o0, o1, o2, d0, d1, d2, tf, s, prim, kind, sph_c, sph_r, pl_n, pl_d, face_offset, face_v0, face_n):
+    """The float64 re-solution of one float32 hit (t = tf on shape s, primitive prim) of the unit ray
+    o + t d against the primitive it hit. Returns (t, |cos incidence|)."""
+    kd = kind[s]
+    if kd == 1:  # sphere: the root nearest the float32 hit; n . d = (c . d + t) / |c + t d|
+        c0 = o0 - sph_c[s, 0]
+        c1 = o1 - sph_c[s, 1]
+        c2 = o2 - sph_c[s, 2]
+        b = c0 * d0 + c1 * d1 + c2 * d2
+        rs = sph_r[s]
+        disc = b * b - (c0 * c0 + c1 * c1 + c2 * c2 - rs * rs)
+        if disc >= 0:
+            sq = math.sqrt(disc)
+            r1, r2 = -b - sq, -b + sq
+            t = r1 if abs(r1 - tf) <= abs(r2 - tf) else r2
+            return t, abs(b + t) / rs  # |c + t d| = rs at a root
+        t = tf  # the float32 ray grazed a sphere the float64 ray misses: its closest approach
+        q0, q1, q2 = c0 + t * d0, c1 + t * d1, c2 + t * d2
+        return t, abs(b + t) / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+    if kd == 2:  # the plane of the hit triangle
+        f = min(max(face_offset[s] + np.int64(prim), 0), face_v0.shape[0] - 1)
+        n0, n1, n2 = face_n[f, 0], face_n[f, 1], face_n[f, 2]
+        den = n0 * d0 + n1 * d1 + n2 * d2
+        if abs(den) > 1e-12:
+            return (n0 * (face_v0[f, 0] - o0) + n1 * (face_v0[f, 1] - o1) + n2 * (face_v0[f, 2] - o2)) / den, abs(den)
+        return np.float64(tf), abs(den)
+    if kd == 3:  # ground plane
+        n0, n1, n2 = pl_n[s, 0], pl_n[s, 1], pl_n[s, 2]
+        den = n0 * d0 + n1 * d1 + n2 * d2
+        if abs(den) > 1e-12:
+            return -(n0 * o0 + n1 * o1 + n2 * o2 + pl_d[s]) / den, abs(den)
+        return np.float64(tf), abs(den)
+    return np.float64(tf), 0.0
 
 
 @numba.njit(cache=True, parallel=True)
@@ -197,7 +236,6 @@ def refine_hits(o, d, t32, shape, prim, kind, sph_c, sph_r, pl_n, pl_d, face_off
     at o[i // rays_per_origin]; t32, shape, prim as Mitsuba returns them (float32, uint32)."""
     M = len(t32)
     S = len(kind)
-    F = face_v0.shape[0]
     hit = np.zeros(M, np.bool_)
     rng = np.full(M, np.inf)
     part = np.zeros(M, np.int32)
@@ -210,50 +248,30 @@ def refine_hits(o, d, t32, shape, prim, kind, sph_c, sph_r, pl_n, pl_d, face_off
             continue
         io = i // rays_per_origin
         hit[i] = True
-        kd = kind[s]
-        t = tf
-        n0 = n1 = n2 = 0.0
         d0, d1, d2 = d[i, 0], d[i, 1], d[i, 2]
-        if kd == 1:  # sphere: the root nearest the float32 hit
-            c0 = o[io, 0] - sph_c[s, 0]
-            c1 = o[io, 1] - sph_c[s, 1]
-            c2 = o[io, 2] - sph_c[s, 2]
-            b = c0 * d0 + c1 * d1 + c2 * d2
-            cc = c0 * c0 + c1 * c1 + c2 * c2 - sph_r[s] * sph_r[s]
-            disc = b * b - cc
-            if disc >= 0:
-                sq = math.sqrt(disc)
-                r1, r2 = -b - sq, -b + sq
-                t = r1 if abs(r1 - tf) <= abs(r2 - tf) else r2
-            q0, q1, q2 = c0 + t * d0, c1 + t * d1, c2 + t * d2
-            qn = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
-            n0, n1, n2 = q0 / qn, q1 / qn, q2 / qn
-        elif kd == 2:  # the plane of the hit triangle
-            f = min(max(face_offset[s] + np.int64(prim[i]), 0), F - 1)
-            n0, n1, n2 = face_n[f, 0], face_n[f, 1], face_n[f, 2]
-            den = n0 * d0 + n1 * d1 + n2 * d2
-            num = n0 * (face_v0[f, 0] - o[io, 0]) + n1 * (face_v0[f, 1] - o[io, 1]) + n2 * (face_v0[f, 2] - o[io, 2])
-            if abs(den) > 1e-12:
-                t = num / den
-        elif kd == 3:  # ground plane
-            n0, n1, n2 = pl_n[s, 0], pl_n[s, 1], pl_n[s, 2]
-            den = n0 * d0 + n1 * d1 + n2 * d2
-            num = -(n0 * o[io, 0] + n1 * o[io, 1] + n2 * o[io, 2] + pl_d[s])
-            if abs(den) > 1e-12:
-                t = num / den
+        t, ci = refine_one(o[io, 0], o[io, 1], o[io, 2], d0, d1, d2, tf, s, prim[i], kind, sph_c, sph_r,
+                           pl_n, pl_d, face_offset, face_v0, face_n)
         rng[i] = t
         part[i] = shape_part[s]
-        cosi[i] = abs(n0 * d0 + n1 * d1 + n2 * d2)
+        cosi[i] = ci
         pt[i, 0] = o[io, 0] + t * d0
         pt[i, 1] = o[io, 1] + t * d1
         pt[i, 2] = o[io, 2] + t * d2
     return hit, rng, part, cosi, pt
 
 
-# ------------------------------------------------------------------------------ fused, parallel stages
-# Every kernel below that runs over numba.prange writes disjoint outputs per iteration and sums
-# inside one iteration in a fixed order: its results do not depend on the number of threads.
-_CHUNK = 256  # pulses per parallel work item (scratch arrays are allocated per item)
+# ------------------------------------------------------------------------------ the lidar equation
+@numba.njit(cache=True, inline="always")
+def power_extent_one(R, ci, rho, w_j, cw_j, k_pow, atm_k, r_gate, max_ext):
+    """(P, extent) of one sub-ray; see power_extent."""
+    c = min(max(ci, 1e-3), 1.0)
+    ext = min(R * math.sqrt(1.0 - c * c) / c * cw_j, max_ext)
+    pw = 0.0
+    if R > 0.0 and R <= r_gate:
+        pw = k_pow * w_j * rho * ci / (R * R)
+        if atm_k > 0.0:
+            pw *= math.exp(-atm_k * R)
+    return pw, ext
 
 
 @numba.njit(cache=True, parallel=True)
@@ -271,14 +289,68 @@ def power_extent(rng, cosi, part, refl, weight, cell_width, k_pow, atm_k, r_gate
         if not np.isfinite(R):
             continue
         j = i % N
-        ci = cosi[i]
-        c = min(max(ci, 1e-3), 1.0)
-        ext[i] = min(R * math.sqrt(1.0 - c * c) / c * cell_width[j], max_ext)
-        if R > 0.0 and R <= r_gate:
-            pw[i] = k_pow * weight[j] * refl[part[i]] * ci / (R * R)
-            if atm_k > 0.0:
-                pw[i] *= math.exp(-atm_k * R)
+        pw[i], ext[i] = power_extent_one(R, cosi[i], refl[part[i]], weight[j], cell_width[j], k_pow, atm_k,
+                                         r_gate, max_ext)
     return pw, ext
+
+
+# ------------------------------------------------------------------------------ waveforms
+# Every kernel below that runs over numba.prange writes disjoint outputs per iteration and sums
+# inside one iteration in a fixed order: its results do not depend on the number of threads.
+_CHUNK = 256  # pulses per parallel work item (scratch arrays are allocated per item)
+
+
+@numba.njit(cache=True, inline="always")
+def plan_pulse(rng, pw, ext, i0, N, sig, pad, bm, floor_w, drop_w, tlo, thi, tpk, tj, sj, gb, gl, gn):
+    """The segments of one pulse (its sub-rays at rng[i0:i0+N] etc.; see plan_segments): the kept
+    sub-rays' j in support order go to sj, per kept segment its first bin, length and sub-ray count
+    to gb, gl, gn. Returns (number of kept sub-rays, number of kept segments)."""
+    m = 0
+    for j in range(N):
+        r = rng[i0 + j]
+        pp = pw[i0 + j]
+        if not (np.isfinite(r) and pp > 0.0):
+            continue
+        a = ext[i0 + j]
+        peak = pp * min(1.0, sig * _SQRT2PI / max(a, 1e-300))
+        if peak < floor_w / N:
+            continue
+        lo = r - a / 2 - pad
+        k = m
+        while k > 0 and tlo[k - 1] > lo:  # insertion sort, stable
+            tlo[k] = tlo[k - 1]
+            thi[k] = thi[k - 1]
+            tpk[k] = tpk[k - 1]
+            tj[k] = tj[k - 1]
+            k -= 1
+        tlo[k] = lo
+        thi[k] = r + a / 2 + pad
+        tpk[k] = peak
+        tj[k] = j
+        m += 1
+    i = 0
+    ns = 0
+    ng = 0
+    while i < m:
+        s0 = i
+        run_hi = thi[i]
+        psum = tpk[i]
+        i += 1
+        while i < m and tlo[i] <= run_hi:
+            run_hi = max(run_hi, thi[i])
+            psum += tpk[i]
+            i += 1
+        if psum < drop_w:
+            continue
+        b0 = np.int64(math.floor(tlo[s0] / bm))
+        gb[ng] = b0
+        gl[ng] = np.int64(math.ceil(run_hi / bm)) - b0 + 1
+        gn[ng] = i - s0
+        for q in range(s0, i):
+            sj[ns] = tj[q]
+            ns += 1
+        ng += 1
+    return ns, ng
 
 
 @numba.njit(cache=True, parallel=True)
@@ -292,6 +364,9 @@ def plan_segments(rng, pw, ext, sig, pad, bm, floor_w, drop_w):
 
     Returns (sub_index, sub_row, sub_seg, seg_pulse, seg_bin0, seg_len, seg_sub0 (G+1))."""
     P, N = rng.shape
+    fr = rng.ravel()
+    fp = pw.ravel()
+    fa = ext.ravel()
     sj = np.empty((P, N), np.int64)  # kept sub-rays, sorted, per pulse
     gb = np.empty((P, N), np.int64)  # kept segments per pulse: first bin, length, sub-ray count
     gl = np.empty((P, N), np.int64)
@@ -305,53 +380,8 @@ def plan_segments(rng, pw, ext, sig, pad, bm, floor_w, drop_w):
         tpk = np.empty(N)
         tj = np.empty(N, np.int64)
         for p in range(ch * _CHUNK, min(P, (ch + 1) * _CHUNK)):
-            m = 0
-            for j in range(N):
-                r = rng[p, j]
-                pp = pw[p, j]
-                if not (np.isfinite(r) and pp > 0.0):
-                    continue
-                a = ext[p, j]
-                peak = pp * min(1.0, sig * _SQRT2PI / max(a, 1e-300))
-                if peak < floor_w / N:
-                    continue
-                lo = r - a / 2 - pad
-                k = m
-                while k > 0 and tlo[k - 1] > lo:  # insertion sort, stable
-                    tlo[k] = tlo[k - 1]
-                    thi[k] = thi[k - 1]
-                    tpk[k] = tpk[k - 1]
-                    tj[k] = tj[k - 1]
-                    k -= 1
-                tlo[k] = lo
-                thi[k] = r + a / 2 + pad
-                tpk[k] = peak
-                tj[k] = j
-                m += 1
-            i = 0
-            ns = 0
-            ng = 0
-            while i < m:
-                s0 = i
-                run_hi = thi[i]
-                psum = tpk[i]
-                i += 1
-                while i < m and tlo[i] <= run_hi:
-                    run_hi = max(run_hi, thi[i])
-                    psum += tpk[i]
-                    i += 1
-                if psum < drop_w:
-                    continue
-                b0 = np.int64(math.floor(tlo[s0] / bm))
-                gb[p, ng] = b0
-                gl[p, ng] = np.int64(math.ceil(run_hi / bm)) - b0 + 1
-                gn[p, ng] = i - s0
-                for q in range(s0, i):
-                    sj[p, ns] = tj[q]
-                    ns += 1
-                ng += 1
-            nsub[p] = ns
-            nseg[p] = ng
+            nsub[p], nseg[p] = plan_pulse(fr, fp, fa, p * N, N, sig, pad, bm, floor_w, drop_w, tlo, thi, tpk, tj,
+                                          sj[p], gb[p], gl[p], gn[p])
     sub0 = np.zeros(P + 1, np.int64)
     seg0 = np.zeros(P + 1, np.int64)
     for p in range(P):
@@ -384,91 +414,99 @@ def plan_segments(rng, pw, ext, sig, pad, bm, floor_w, drop_w):
     return sub_index, sub_row, sub_seg, seg_pulse, seg_bin0, seg_len, seg_sub0
 
 
+@numba.njit(cache=True, boundscheck=False, inline="always")
+def edge_add(w, i0, n, zs, c, h, T, D, zmin):
+    """w[i0 + i] += c Phi(zs + i h) for i < n, from the edge lattice (edge_lattice: T = Phi and
+    D = phi on z = zmin + (col + row / Q) h): the nearest row, then the second-order Taylor step
+    Phi(z + e) = Phi(z) + phi(z) e (1 - z e / 2) over |e| <= h / 2Q (error <= (h / 2Q)^3 / 6 max|phi''|
+    = 4e-10 at h = 0.47, Q = 128)."""
+    Q = T.shape[0] - 1
+    u = (zs - zmin) / h
+    j = np.int64(math.floor(u))
+    fr = u - j
+    m = np.int64(fr * Q + 0.5)
+    e = (fr - m / Q) * h
+    z0 = zmin + (j + m / Q) * h
+    Tm = T[m]
+    Dm = D[m]
+    ju = np.uint64(j)
+    iu = np.uint64(i0)
+    for i in range(np.uint64(n)):
+        w[iu + i] += c * (Tm[ju + i] + Dm[ju + i] * e * (1.0 - 0.5 * e * (z0 + np.float64(i) * h)))
+
+
+@numba.njit(cache=True, boundscheck=False, inline="always")
+def sample_subray(w, dif, base, end, r, a, p, sig, pad, bm, box_as_gauss, T, D, zmin):
+    """Add one sub-ray's echo (range r, cell extent a, power p) to w over its support
+    [floor(lo / bm), ceil(hi / bm)] (absolute bins, w[base + k]); a box's plateau goes to the
+    difference array dif (same indexing; entries at or past `end`, the segment's end, are not
+    written: the plateau's running sum stops there). See sample_echoes."""
+    inv_bm = 1.0 / bm
+    lo = r - a / 2 - pad
+    hi = r + a / 2 + pad
+    k0 = np.int64(math.floor(lo * inv_bm))
+    k1 = np.int64(math.ceil(hi * inv_bm))
+    if a < box_as_gauss * sig:  # a narrow box: a Gaussian of variance s^2 + a^2/12 (same energy)
+        inv_se = 1.0 / math.sqrt(sig * sig + a * a / 12.0)
+        h = bm * inv_se
+        x0 = (k0 * bm - r) * inv_se
+        gk = p * sig * inv_se * math.exp(-0.5 * x0 * x0)
+        cq = math.exp(-h * h)
+        qk = math.exp(-x0 * h - 0.5 * h * h)
+        iu = np.uint64(base + k0)
+        for n in range(np.uint64(k1 - k0 + 1)):
+            w[iu + n] += gk
+            gk *= qk
+            qk *= cq
+        return
+    # h(r) = c2 [Phi(z1) - Phi(z2)], z1 = (r - R + a/2) / s, z2 = (r - R - a/2) / s: the leading edge on
+    # its window up to where Phi(z1) saturates (z1 > ERF_SATURATED, then 1 through the difference
+    # array), the trailing edge from where Phi(z2) leaves 0 (z2 >= -ERF_SATURATED)
+    sat = ERF_SATURATED * sig
+    h = bm / sig
+    c2 = 2.0 * p * sig * _SQRT_PI_2 / a
+    p0 = np.int64(math.floor((r - a / 2 + sat) * inv_bm)) + 1  # first bin with Phi(z1) = 1
+    p1 = np.int64(math.ceil((r + a / 2 - sat) * inv_bm)) - 1  # last bin with Phi(z2) = 0
+    e1 = min(p0, k1 + 1)
+    edge_add(w, base + k0, e1 - k0, (k0 * bm - r + a / 2) / sig, c2, h, T, D, zmin)
+    if p0 <= k1:
+        dif[base + p0] += c2
+        if base + k1 + 1 < end:
+            dif[base + k1 + 1] -= c2
+    s1 = max(p1 + 1, k0)
+    edge_add(w, base + s1, k1 - s1 + 1, (s1 * bm - r - a / 2) / sig, -c2, h, T, D, zmin)
+
+
+@numba.njit(cache=True, inline="always")
+def close_segment(w, dif, o, n):
+    """Add the plateaus (the running sum of dif) to w[o:o+n]."""
+    acc = 0.0
+    for k in range(o, o + n):
+        acc += dif[k]
+        w[k] += acc
+
+
 @numba.njit(cache=True, parallel=True, boundscheck=False)
 def sample_echoes(fr, fp, fa, sub_index, seg_sub0, seg_offset, seg_bin0, seg_len, L, sig, pad, bm,
-                      box_as_gauss, lat):
+                  box_as_gauss, T, D, zmin):
     """The noise-free waveform buffer: each sub-ray's echo (a Gaussian, or the Gaussian convolved with
     the box of its cell's range extent a) summed over its own support [floor(lo/bm), ceil(hi/bm)];
     fr, fp, fa are the flat range, power, extent of every sub-ray, sub_index the contributing ones
     grouped by segment (seg_sub0). Parallel over segments (each segment's samples are its own); the
-    box's plateau (both erf terms saturated) goes to a difference array, its edges read Phi from
-    `lat` = phi_lattice(bm / sig) (the bin lattice at 1/4096-bin offsets, linear between: error
-    <= 4e-10, ~2x faster than a per-bin Taylor evaluation), a narrow-box
+    box's plateau (both erf terms saturated) goes to a difference array, its two edges read Phi from
+    the edge lattice T, D, zmin = edge_lattice(bm / sig) (edge_add: error <= 4e-10), a narrow-box
     sub-ray's Gaussian is evaluated by the exact recurrence g_{k+1} = g_k q_k, q_{k+1} = q_k e^{-h^2}
     (h = bm / s_e: two multiplications a bin instead of an exp; relative error ~ k ulp)."""
     w = np.zeros(L)
     dif = np.zeros(L + 1)
-    sat = ERF_SATURATED * sig
-    inv_sig = 1.0 / sig
-    Q = lat.shape[0] - 1
-    NL = lat.shape[1] - 1  # lat[:, NL] = 1 (saturated)
-    inv_h = sig / bm
     G = len(seg_offset)
     for g0 in numba.prange(G):
         base = seg_offset[g0] - seg_bin0[g0]
         for q in range(seg_sub0[g0], seg_sub0[g0 + 1]):
             i = sub_index[q]
-            r = fr[i]
-            a = fa[i]
-            p = fp[i]
-            lo = r - a / 2 - pad
-            hi = r + a / 2 + pad
-            k0 = np.int64(math.floor(lo / bm))
-            k1 = np.int64(math.ceil(hi / bm))
-            if a < box_as_gauss * sig:  # a narrow box: a Gaussian of variance s^2 + a^2/12 (same energy)
-                se = math.sqrt(sig * sig + a * a / 12.0)
-                h = bm / se
-                x0 = (k0 * bm - r) / se
-                gk = p * sig / se * math.exp(-0.5 * x0 * x0)
-                cq = math.exp(-h * h)
-                qk = math.exp(-x0 * h) * math.sqrt(cq)
-                i0 = base + k0
-                for n in range(k1 - k0 + 1):
-                    w[i0 + n] += gk
-                    gk *= qk
-                    qk *= cq
-            else:
-                c2 = 2.0 * p * sig * _SQRT_PI_2 / a
-                p0 = np.int64(math.floor((r - a / 2 + sat) / bm)) + 1
-                p1 = np.int64(math.ceil((r + a / 2 - sat) / bm)) - 1
-                if p1 < p0:
-                    p0 = k1 + 1
-                    p1 = k1
-                else:
-                    dif[base + p0] += c2
-                    dif[base + p1 + 1] -= c2
-                # erf(u / (sqrt 2 s)) = 2 Phi(u / s) - 1; z_k = (k bm - r + a/2) / s, on the lattice
-                # z = -6 + (n + f) h of the table lat[m, n] = Phi(-6 + (n + m / Q) h), linear in f
-                da = a * inv_sig
-                zb = (k0 * bm - r + a / 2) * inv_sig
-                u1 = (zb + ERF_SATURATED) * inv_h
-                u2 = (zb - da + ERF_SATURATED) * inv_h
-                j1 = np.int64(math.floor(u1))
-                j2 = np.int64(math.floor(u2))
-                f1 = (u1 - j1) * Q
-                f2 = (u2 - j2) * Q
-                m1 = min(np.int64(f1), Q - 1)
-                m2 = min(np.int64(f2), Q - 1)
-                t1 = f1 - m1
-                t2 = f2 - m2
-                kend = min(p0, k1 + 1)
-                for k in range(k0, kend):  # the leading edge (all of a box without plateau)
-                    n1 = j1 + (k - k0)
-                    n2 = j2 + (k - k0)
-                    v1 = 0.0 if n1 < 0 else (1.0 if n1 >= NL else (1.0 - t1) * lat[m1, n1] + t1 * lat[m1 + 1, n1])
-                    v2 = 0.0 if n2 < 0 else (1.0 if n2 >= NL else (1.0 - t2) * lat[m2, n2] + t2 * lat[m2 + 1, n2])
-                    w[base + k] += c2 * (v1 - v2)
-                for k in range(max(p1 + 1, kend), k1 + 1):  # the trailing edge, after the plateau
-                    n1 = j1 + (k - k0)
-                    n2 = j2 + (k - k0)
-                    v1 = 0.0 if n1 < 0 else (1.0 if n1 >= NL else (1.0 - t1) * lat[m1, n1] + t1 * lat[m1 + 1, n1])
-                    v2 = 0.0 if n2 < 0 else (1.0 if n2 >= NL else (1.0 - t2) * lat[m2, n2] + t2 * lat[m2 + 1, n2])
-                    w[base + k] += c2 * (v1 - v2)
-        acc = 0.0
-        o = seg_offset[g0]
-        for k in range(o, o + seg_len[g0]):
-            acc += dif[k]
-            w[k] += acc
+            sample_subray(w, dif, base, seg_offset[g0] + seg_len[g0], fr[i], fa[i], fp[i], sig, pad, bm, box_as_gauss,
+                          T, D, zmin)
+        close_segment(w, dif, seg_offset[g0], seg_len[g0])
     return w
 
 
@@ -477,6 +515,88 @@ def add_scaled(w, lo, z, scale):
     """w[lo + k] += scale * z[k] (the receiver noise, z standard normals), in float64."""
     for k in numba.prange(len(z)):
         w[lo + k] += scale * np.float64(z[k])
+
+
+# ------------------------------------------------------------------------------ truth
+@numba.njit(cache=True, inline="always")
+def assign_segment(sub_index, s0, ns, fr, fp, fpart, pt, ech_range, e0, ne, pe, pq, chosen, parts, pows,
+                   e_part, e_frac, e_r, e_xyz):
+    """What made each echo of one segment (its sub-rays sub_index[s0:s0+ns] into the flat fr, fp,
+    fpart, pt; its echoes ech_range[e0:e0+ne], results to e_*[e0:e0+ne]); pe, pq (>= ns + ne),
+    chosen (>= ne), parts, pows (>= ns + ne) are scratch. See echo_truth."""
+    for e in range(ne):
+        chosen[e] = False
+    for q in range(ns):
+        r = fr[sub_index[s0 + q]]
+        best = 0
+        bd = abs(ech_range[e0] - r)
+        for e in range(1, ne):
+            dd = abs(ech_range[e0 + e] - r)
+            if dd <= bd:
+                bd = dd
+                best = e
+        pe[q] = best
+        pq[q] = q
+        chosen[best] = True
+    n = ns
+    for e in range(ne):
+        if chosen[e] or ns == 0:
+            continue
+        re = ech_range[e0 + e]
+        best = 0
+        bd = abs(fr[sub_index[s0]] - re)
+        bup = fr[sub_index[s0]] >= re
+        for q in range(1, ns):
+            rq = fr[sub_index[s0 + q]]
+            dd = abs(rq - re)
+            up = rq >= re
+            if dd < bd or (dd == bd and up and not bup):
+                bd = dd
+                best = q
+                bup = up
+        pe[n] = e
+        pq[n] = best
+        n += 1
+    for e in range(ne):
+        ps = 0.0
+        pr = 0.0
+        px = 0.0
+        py = 0.0
+        pz = 0.0
+        m = 0
+        for u in range(n):
+            if pe[u] != e:
+                continue
+            i = sub_index[s0 + pq[u]]
+            p = fp[i]
+            ps += p
+            pr += p * fr[i]
+            px += p * pt[i, 0]
+            py += p * pt[i, 1]
+            pz += p * pt[i, 2]
+            pid = fpart[i]
+            k = 0
+            while k < m and parts[k] != pid:
+                k += 1
+            if k == m:
+                parts[m] = pid
+                pows[m] = 0.0
+                m += 1
+            pows[k] += p
+        if m == 0:
+            continue
+        kb = 0
+        for k in range(1, m):
+            if pows[k] > pows[kb] or (pows[k] == pows[kb] and parts[k] < parts[kb]):
+                kb = k
+        den = ps if ps > 0 else 1.0
+        ge = e0 + e
+        e_part[ge] = parts[kb]
+        e_frac[ge] = pows[kb] / den
+        e_r[ge] = pr / den
+        e_xyz[ge, 0] = px / den
+        e_xyz[ge, 1] = py / den
+        e_xyz[ge, 2] = pz / den
 
 
 @numba.njit(cache=True, parallel=True)
@@ -496,90 +616,62 @@ def echo_truth(sub_index, seg_sub0, fr, fp, fpart, pt, ech_seg0, ech_range):
     e_xyz = np.zeros((E, 3))
     for g in numba.prange(G):
         e0 = ech_seg0[g]
-        e1 = ech_seg0[g + 1]
-        if e1 == e0:
+        ne = ech_seg0[g + 1] - e0
+        if ne == 0:
             continue
         s0 = seg_sub0[g]
         ns = seg_sub0[g + 1] - s0
-        ne = e1 - e0
-        # assignment: (sub-ray -> echo) pairs, orphans appended
         pe = np.empty(ns + ne, np.int64)
         pq = np.empty(ns + ne, np.int64)
-        chosen = np.zeros(ne, np.bool_)
-        for q in range(ns):
-            r = fr[sub_index[s0 + q]]
-            best = 0
-            bd = abs(ech_range[e0] - r)
-            for e in range(1, ne):
-                dd = abs(ech_range[e0 + e] - r)
-                if dd <= bd:
-                    bd = dd
-                    best = e
-            pe[q] = best
-            pq[q] = q
-            chosen[best] = True
-        n = ns
-        for e in range(ne):
-            if chosen[e] or ns == 0:
-                continue
-            re = ech_range[e0 + e]
-            best = 0
-            bd = abs(fr[sub_index[s0]] - re)
-            bup = fr[sub_index[s0]] >= re
-            for q in range(1, ns):
-                rq = fr[sub_index[s0 + q]]
-                dd = abs(rq - re)
-                up = rq >= re
-                if dd < bd or (dd == bd and up and not bup):
-                    bd = dd
-                    best = q
-                    bup = up
-            pe[n] = e
-            pq[n] = best
-            n += 1
-        parts = np.empty(n, np.int32)
-        pows = np.empty(n)
-        for e in range(ne):
-            ps = 0.0
-            pr = 0.0
-            px = 0.0
-            py = 0.0
-            pz = 0.0
-            m = 0
-            for u in range(n):
-                if pe[u] != e:
-                    continue
-                i = sub_index[s0 + pq[u]]
-                p = fp[i]
-                ps += p
-                pr += p * fr[i]
-                px += p * pt[i, 0]
-                py += p * pt[i, 1]
-                pz += p * pt[i, 2]
-                pid = fpart[i]
-                k = 0
-                while k < m and parts[k] != pid:
-                    k += 1
-                if k == m:
-                    parts[m] = pid
-                    pows[m] = 0.0
-                    m += 1
-                pows[k] += p
-            if m == 0:
-                continue
-            kb = 0
-            for k in range(1, m):
-                if pows[k] > pows[kb] or (pows[k] == pows[kb] and parts[k] < parts[kb]):
-                    kb = k
-            den = ps if ps > 0 else 1.0
-            ge = e0 + e
-            e_part[ge] = parts[kb]
-            e_frac[ge] = pows[kb] / den
-            e_r[ge] = pr / den
-            e_xyz[ge, 0] = px / den
-            e_xyz[ge, 1] = py / den
-            e_xyz[ge, 2] = pz / den
+        chosen = np.empty(ne, np.bool_)
+        parts = np.empty(ns + ne, np.int32)
+        pows = np.empty(ns + ne)
+        assign_segment(sub_index, s0, ns, fr, fp, fpart, pt, ech_range, e0, ne, pe, pq, chosen, parts, pows,
+                       e_part, e_frac, e_r, e_xyz)
     return e_part, e_frac, e_r, e_xyz
+
+
+@numba.njit(cache=True, inline="always")
+def pulse_parts(part, i0, N, weight, kp, kf):
+    """The split of one pulse's energy over parts (its sub-rays' parts at part[i0:i0+N]): part ids
+    ascending to kp, summed weights to kf. Returns (m, dominant id, its share, second id, its share,
+    miss share, parts touched); see pulse_truth."""
+    m = 0
+    for j in range(N):
+        pid = part[i0 + j]
+        k = 0
+        while k < m and kp[k] < pid:
+            k += 1
+        if k < m and kp[k] == pid:
+            kf[k] += weight[j]
+            continue
+        for u in range(m, k, -1):
+            kp[u] = kp[u - 1]
+            kf[u] = kf[u - 1]
+        kp[k] = pid
+        kf[k] = weight[j]
+        m += 1
+    d, s = -1, -1
+    miss = 0.0
+    n_parts = 0
+    for k in range(m):
+        if kp[k] == 0:
+            miss = kf[k]
+            continue
+        n_parts += 1
+        if d < 0 or kf[k] > kf[d]:  # ascending ids: a tie keeps the smaller id
+            s = d
+            d = k
+        elif s < 0 or kf[k] > kf[s]:
+            s = k
+    dom_id, dom_f, sec_id, sec_f = 0, 0.0, 0, 0.0
+    if d >= 0:
+        dom_id = kp[d]
+        dom_f = kf[d]
+    if s >= 0:
+        sec_id = kp[s]
+        sec_f = kf[s]
+    return m, dom_id, dom_f, sec_id, sec_f, miss, n_parts
 
 
 @numba.njit(cache=True, parallel=True)
@@ -589,6 +681,7 @@ def pulse_truth(part, weight):
     second part (parts other than 0 = nothing, by share descending, a tie to the smaller id), the
     miss share and the number of parts touched."""
     P, N = part.shape
+    fpart = part.ravel()
     kp = np.empty((P, N), np.int32)
     kf = np.empty((P, N))
     nk = np.zeros(P, np.int64)
@@ -599,39 +692,15 @@ def pulse_truth(part, weight):
     miss = np.zeros(P)
     n_parts = np.zeros(P, np.int32)
     for p in numba.prange(P):
-        m = 0
-        for j in range(N):
-            pid = part[p, j]
-            k = 0
-            while k < m and kp[p, k] < pid:
-                k += 1
-            if k < m and kp[p, k] == pid:
-                kf[p, k] += weight[j]
-                continue
-            for u in range(m, k, -1):
-                kp[p, u] = kp[p, u - 1]
-                kf[p, u] = kf[p, u - 1]
-            kp[p, k] = pid
-            kf[p, k] = weight[j]
-            m += 1
-        nk[p] = m
-        d, s = -1, -1
-        for k in range(m):
-            if kp[p, k] == 0:
-                miss[p] = kf[p, k]
-                continue
-            n_parts[p] += 1
-            if d < 0 or kf[p, k] > kf[p, d]:  # ascending ids: a tie keeps the smaller id
-                s = d
-                d = k
-            elif s < 0 or kf[p, k] > kf[p, s]:
-                s = k
-        if d >= 0:
-            dom_id[p] = kp[p, d]
-            dom_f[p] = kf[p, d]
-        if s >= 0:
-            sec_id[p] = kp[p, s]
-            sec_f[p] = kf[p, s]
+        nk[p], dom_id[p], dom_f[p], sec_id[p], sec_f[p], miss[p], n_parts[p] = pulse_parts(
+            fpart, p * N, N, weight, kp[p], kf[p])
+    return compact_parts(kp, kf, nk) + (dom_id, dom_f, sec_id, sec_f, miss, n_parts)
+
+
+@numba.njit(cache=True, parallel=True)
+def compact_parts(kp, kf, nk):
+    """The per-pulse part slots (kp, kf: (P, N), nk used) as flat rows (pulse row, part, share)."""
+    P = len(nk)
     off = np.zeros(P + 1, np.int64)
     for p in range(P):
         off[p + 1] = off[p] + nk[p]
@@ -644,7 +713,7 @@ def pulse_truth(part, weight):
             krow[off[p] + k] = p
             kpart[off[p] + k] = kp[p, k]
             frac[off[p] + k] = kf[p, k]
-    return krow, kpart, frac, dom_id, dom_f, sec_id, sec_f, miss, n_parts
+    return krow, kpart, frac
 
 
 @numba.njit(cache=True, parallel=True)
@@ -716,14 +785,17 @@ def spline_pose(t, idx, knots, coeff, quat_knots, pos, qs, ts):
 
 
 @functools.lru_cache(maxsize=8)
-def phi_lattice(h: float, q: int = 4096) -> np.ndarray:
-    """lat[m, n] = Phi(-6 + (n + m / q) h) for n = 0 .. ceil(12 / h) + 1 (the last column 1): the box
-    edges of sample_echoes on the bin lattice, linear in m / q (error <= (h / q)^2 / 8 max|phi'|)."""
+def edge_lattice(h: float, q: int = 128) -> tuple[np.ndarray, np.ndarray, float]:
+    """(T, D, zmin): T[m, n] = Phi(z), D[m, n] = phi(z) at z = zmin + (n + m / q) h, zmin =
+    -ERF_SATURATED - 2h, for the columns an edge window of sample_subray can reach (z up to
+    ERF_SATURATED + 2h): the box edges of sample_echoes on the bin lattice (edge_add)."""
     from scipy.special import ndtr
 
-    nl = int(math.ceil(2 * ERF_SATURATED / h)) + 1
-    z = -ERF_SATURATED + (np.arange(nl + 1)[None, :] + np.arange(q + 1)[:, None] / q) * h
-    lat = ndtr(z)
-    lat[z >= ERF_SATURATED] = 1.0
-    lat[:, nl] = 1.0
-    return np.ascontiguousarray(lat)
+    zmin = -ERF_SATURATED - 2.0 * h
+    nl = int(math.ceil((2 * ERF_SATURATED + 4 * h) / h)) + 2
+    z = zmin + (np.arange(nl + 1)[None, :] + np.arange(q + 1)[:, None] / q) * h
+    T = np.ascontiguousarray(ndtr(z))
+    D = np.ascontiguousarray(np.exp(-0.5 * z * z) / _SQRT2PI)
+    T.setflags(write=False)
+    D.setflags(write=False)
+    return T, D, float(zmin)

@@ -106,6 +106,32 @@ class SceneGeometry:
         mi_dr().eval(pi.t, pi.shape_index, pi.prim_index)  # one traversal kernel for all three outputs
         return pi.t.numpy(), pi.shape_index.numpy(), pi.prim_index.numpy()
 
+    def trace_beams(self, beams32: np.ndarray, offsets: np.ndarray, coherent: bool = False):
+        """(t, shape_index, prim_index) numpy arrays for the N sub-rays of each of P pulses (ray
+        i = p N + j), expanded inside the traversal kernel: beams32 (12, P) float32 = per pulse the
+        render-frame origin, boresight b, and transverse axes e_az, e_el (all MRF); offsets (N, 2)
+        the sub-rays' transverse offsets (u, v): direction normalise(b + u e_az + v e_el). Only the
+        per-pulse arrays cross from numpy (12 P floats instead of 6 P N)."""
+        mi = mitsuba()
+        dr = mi_dr()
+        P = beams32.shape[1]
+        N = len(offsets)
+        col = [mi.Float(np.ascontiguousarray(beams32[c])) for c in range(12)]
+        ou = mi.Float(np.ascontiguousarray(offsets[:, 0], dtype=np.float32))
+        ov = mi.Float(np.ascontiguousarray(offsets[:, 1], dtype=np.float32))
+        idx = dr.arange(mi.UInt32, P * N)
+        p = idx // N
+        j = idx - p * N
+        g = [dr.gather(mi.Float, c, p) for c in col]
+        u = dr.gather(mi.Float, ou, j)
+        v = dr.gather(mi.Float, ov, j)
+        d = dr.normalize(mi.Vector3f(g[3] + u * g[6] + v * g[9], g[4] + u * g[7] + v * g[10],
+                                     g[5] + u * g[8] + v * g[11]))
+        ray = mi.Ray3f(mi.Point3f(g[0], g[1], g[2]), d)
+        pi = self.bundle.scene.ray_intersect_preliminary(ray, coherent=coherent)
+        dr.eval(pi.t, pi.shape_index, pi.prim_index)  # one kernel: sub-ray expansion and traversal
+        return pi.t.numpy(), pi.shape_index.numpy(), pi.prim_index.numpy()
+
     def trace_f32(self, origins_mrf: np.ndarray, dirs_mrf: np.ndarray, coherent: bool = False):
         """(t float32-derived, shape_index, prim_index) numpy arrays for M rays (one Dr.Jit call)."""
         o = np.asarray(origins_mrf, float) - self.bundle.origin_mrf_m

@@ -14,12 +14,12 @@ import numpy as np
 
 from core.frames import Pose
 from core.seeds import stream
-from lidarsim._kernels import add_scaled, echo_truth, power_extent, pulse_truth, subray_rays
+from lidarsim._kernels import compact_parts
 from lidarsim.beam import BeamLayout, beam_layout, direction_l
 from lidarsim.cast import SceneGeometry
 from lidarsim.config import LidarConfig
 from lidarsim.pattern import ScanPulses
-from lidarsim.waveform import PAD_SIGMAS, build_waveforms, detect, range_sigma_m, select_returns
+from lidarsim.waveform import MAX_EXTENT_M, PAD_SIGMAS, Echoes, range_sigma_m, select_returns
 
 PoseFn = Callable[[np.ndarray], Pose]  # t (P,) -> Pose with rotation R_mrf_lidar (P) and t_mrf_lidar (P, 3)
 
@@ -39,20 +39,6 @@ def _cat(chunks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     if not chunks:
         return {}
     return {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
-
-
-_POOL = None
-
-
-def _pool():
-    """A small thread pool for the per-frame noise draws (created once per process)."""
-    global _POOL
-    if _POOL is None:
-        import os
-        from concurrent.futures import ThreadPoolExecutor
-
-        _POOL = ThreadPoolExecutor(max_workers=max(1, min(4, os.cpu_count() or 1)), thread_name_prefix="lidar-noise")
-    return _POOL
 
 
 def _angle_noise(cfg: LidarConfig, pulses: ScanPulses, seed: int):
@@ -86,18 +72,60 @@ def _range_noise(cfg: LidarConfig, frame_of_return: np.ndarray, frames: np.ndarr
     return out
 
 
+def chain_constants(cfg: LidarConfig, geometry: SceneGeometry, layout: BeamLayout, noise_key: np.uint64):
+    """The batch-independent arguments of lidarsim._fused.pulse_chain: (scene and waveform arguments,
+    detection arguments), placed around the per-batch ones as pulse_chain(rows, org, B, A, E, t32,
+    shape, prim, *scene, pulse_id, *detection, cap_e). The constants are those of
+    waveform.build_waveforms(skip_undetectable=True) and waveform.detect."""
+    from lidarsim._kernels import edge_lattice
+    from lidarsim.waveform import BOX_AS_GAUSSIAN, DROP_NOISE_SIGMAS, PROMINENCE_FRACTION, TIMING_CODE, bin_m
+
+    wcfg = cfg.waveform
+    rc = cfg.radiometry
+    refl = np.ascontiguousarray(geometry.bundle.reflectance_1064, dtype=float)
+    k_pow = rc.peak_power_w * (np.pi * rc.receiver_aperture_diameter_m ** 2 / 4) * rc.system_efficiency / np.pi
+    atm_k = 2.0 * rc.atmosphere_extinction_per_km * 1e-3
+    sig, bm = range_sigma_m(wcfg), bin_m(wcfg)
+    pad = PAD_SIGMAS * sig
+    r_gate = wcfg.max_range_m + pad
+    floor_w = 0.01 * wcfg.noise_power_w if wcfg.noise_power_w > 0 else 1e-3 * wcfg.threshold_w
+    drop_w = max(wcfg.threshold_w - DROP_NOISE_SIGMAS * wcfg.noise_power_w, 0.0)
+    half = max(int(round(wcfg.pulse_fwhm_ns / 2 / wcfg.bin_ns)), 1)
+    wlen_half = int(np.ceil(8 * wcfg.pulse_fwhm_ns / wcfg.bin_ns))
+    noise_add = wcfg.noise_power_w if cfg.noise else 0.0
+    off = np.ascontiguousarray(layout.transverse_offsets())
+    g = geometry
+    scene_args = (g.kind, g.sphere_center_mrf_m, g.sphere_radius_m, g.plane_normal, g.plane_d_m, g.face_offset,
+                  g.face_v0, g.face_normal, np.asarray(g.bundle.shape_part_id, np.int32), refl, off,
+                  np.ascontiguousarray(layout.weight), np.ascontiguousarray(layout.cell_width_rad), k_pow, atm_k,
+                  r_gate, MAX_EXTENT_M, sig, pad, bm, floor_w, drop_w, BOX_AS_GAUSSIAN, *edge_lattice(bm / sig),
+                  noise_add, noise_key)
+    det_args = (wcfg.threshold_w, half, wlen_half, wcfg.noise_power_w, PROMINENCE_FRACTION, TIMING_CODE[wcfg.timing],
+                wcfg.cfd_fraction)
+    return scene_args, det_args
+
+
 def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses, pose_fn: PoseFn,
                   seed: int) -> LidarRecord:
-    """Simulate every pulse of `pulses` (sorted by time, whole frames contiguous)."""
+    """Simulate every pulse of `pulses` (sorted by time, whole frames contiguous).
+
+    Per batch of `frames_per_batch` frames: the pose of every pulse (compiled spline), its beam axes
+    in the MRF, one Mitsuba traversal of all sub-rays (expanded from the per-pulse beams inside the
+    kernel), then lidarsim._fused.pulse_chain: per pulse the float64 refinement, lidar equation,
+    waveform with counter-based receiver noise, detection and truth; numpy only selects the returns
+    and assembles the tables."""
+    from lidarsim._fused import pulse_chain
+    from lidarsim._kernels import beam_axes_mrf
+
     layout = beam_layout(cfg.beam.divergence_mrad * 1e-3, cfg.beam.n_subrays, cfg.beam.truncation)
     N = layout.n
     jit, enc = _angle_noise(cfg, pulses, seed)
-    refl = np.ascontiguousarray(geometry.bundle.reflectance_1064, dtype=float)
     wcfg = cfg.waveform
-    rc = cfg.radiometry
-    k_pow = rc.peak_power_w * (np.pi * rc.receiver_aperture_diameter_m ** 2 / 4) * rc.system_efficiency / np.pi
-    atm_k = 2.0 * rc.atmosphere_extinction_per_km * 1e-3
-    r_gate = wcfg.max_range_m + PAD_SIGMAS * range_sigma_m(wcfg)
+    noise_key = np.uint64(stream(seed, "lidarsim.waveform").integers(0, 2 ** 63, dtype=np.int64))
+    scene_args, det_args = chain_constants(cfg, geometry, layout, noise_key)
+    off = scene_args[10]
+    origin = np.asarray(geometry.bundle.origin_mrf_m, float)
+    cap_e = max(4, wcfg.max_returns)
     frames = np.unique(pulses.frame)
     out_r, out_t, out_rt, out_pt = [], [], [], []
     timing = {"pose_s": 0.0, "cast_s": 0.0, "trace_s": 0.0, "waveform_s": 0.0, "other_s": 0.0}
@@ -120,43 +148,35 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
             R = pose.rotation.as_matrix().reshape(P, 3, 3)
             org = np.asarray(pose.translation_m, float).reshape(P, 3)
             q = pose.rotation.as_quat().reshape(P, 4)
-        # sub-ray directions (beam.subray_directions_l) rotated into the MRF, and the float32 render-
-        # frame rays for Mitsuba, in one compiled pass
-        d_mrf, *rays32 = subray_rays(az, el, np.ascontiguousarray(R), np.ascontiguousarray(org),
-                                     np.ascontiguousarray(layout.transverse_offsets()),
-                                     np.asarray(geometry.bundle.origin_mrf_m, float))
+        org = np.ascontiguousarray(org, dtype=float)
+        B, A, E, beams32 = beam_axes_mrf(az, el, np.ascontiguousarray(R, dtype=float), org, origin)
         t1 = time.perf_counter()
-        res = geometry.cast(org, d_mrf, coherent=cfg.coherent, rays32=tuple(rays32), rays_per_origin=N)
+        t32, shape, prim = geometry.trace_beams(beams32, off, coherent=cfg.coherent)
         t2 = time.perf_counter()
-        timing["trace_s"] += res.trace_s
-        rng = res.range_m.reshape(P, N)
-        part = res.part_id.reshape(P, N)
-        # lidar equation and cell range extents in one compiled pass (no waveform past the gate)
-        pw, ext = power_extent(res.range_m, res.cos_incidence, res.part_id, refl, layout.weight,
-                               layout.cell_width_rad, k_pow, atm_k, r_gate, 200.0)
-        pw, ext = pw.reshape(P, N), ext.reshape(P, N)
-        wf = build_waveforms(rng, pw, wcfg, ext, skip_undetectable=True)
-        if cfg.noise and wcfg.noise_power_w > 0 and len(wf.samples_w):
-            # one bulk draw per frame from its own stream (frames are contiguous in the buffer): float32
-            # standard normals (the 32-bit ziggurat, ~2x faster), scaled and added in float64
-            # (the frames' draws run on a thread pool: numpy fills without the GIL, each frame from its
-            # own stream, so the values do not depend on the threads)
-            seg_end = wf.seg_offset + wf.seg_len
-            fbounds = np.searchsorted(pb.frame[wf.seg_pulse], np.append(fb, fb[-1] + 1))
-            spans = [(int(f), int(wf.seg_offset[a]), int(seg_end[b - 1])) for f, a, b in
-                     zip(fb, fbounds[:-1], fbounds[1:]) if b > a]
-
-            def draw(span):
-                f, lo, hi = span
-                return lo, stream(seed, f"lidarsim.waveform.{f}").standard_normal(hi - lo, dtype=np.float32)
-
-            for lo, z in (_pool().map(draw, spans) if len(spans) > 1 else map(draw, spans)):
-                add_scaled(wf.samples_w, lo, z, wcfg.noise_power_w)
-        ech = detect(wf, wcfg)
-        ret = select_returns(ech, wcfg)
+        pid = np.ascontiguousarray(pb.pulse, dtype=np.int64)
+        chain_in = (org, B, A, E, t32, shape, prim, *scene_args, pid, *det_args)
+        rows_all = np.arange(P, dtype=np.int64)
+        (n_echo, e_rng, e_amp, e_part, e_frac, e_tr, e_xyz, b_hit, b_rng, b_part, b_xyz,
+         nk, kp, kf, dom_id, dom_f, sec_id, sec_f, miss, n_parts) = pulse_chain(rows_all, *chain_in, cap_e)
+        over = np.flatnonzero(n_echo > cap_e)
+        if len(over):  # rare: more echoes than slots; those pulses again with room for all
+            cap2 = int(n_echo.max())
+            res2 = pulse_chain(over, *chain_in, cap2)
+            grow = [np.zeros((P, cap2) + a.shape[2:], a.dtype) for a in (e_rng, e_amp, e_part, e_frac, e_tr, e_xyz)]
+            for gw, a, a2 in zip(grow, (e_rng, e_amp, e_part, e_frac, e_tr, e_xyz), res2[1:7]):
+                gw[:, :cap_e] = a
+                gw[over] = a2
+            e_rng, e_amp, e_part, e_frac, e_tr, e_xyz = grow
+            cap_e_b = cap2
+        else:
+            cap_e_b = cap_e
         t3 = time.perf_counter()
 
-        # ---------------------------------------------------------------- recorded returns
+        # ---------------------------------------------------------------- echoes -> recorded returns
+        valid = np.arange(cap_e_b)[None, :] < n_echo[:, None]
+        ech = Echoes(row=np.nonzero(valid)[0], range_m=e_rng[valid], amplitude_w=e_amp[valid],
+                     seg=np.zeros(int(valid.sum()), np.int64))
+        ret = select_returns(ech, wcfg)
         rows = ret.row
         r_meas = ech.range_m[ret.echo] + _range_noise(cfg, pb.frame[rows], fb, seed)
         az_e = az[rows] + enc[sel[rows], 0]
@@ -172,27 +192,22 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
         })
 
         # ---------------------------------------------------------------- truth of each return
-        # every contributing sub-ray belongs to the nearest echo of its segment (compiled, per segment)
-        ech_seg0 = np.searchsorted(ech.seg, np.arange(len(wf.seg_len) + 1))
-        e_part, e_frac, e_r, e_xyz = echo_truth(wf.sub_index, wf.seg_sub0, res.range_m, pw.ravel(), res.part_id,
-                                                res.point_mrf_m, ech_seg0, ech.range_m)
         re = ret.echo
+        xyz = e_xyz[valid][re]
         out_rt.append({"pulse": pb.pulse[rows], "return_number": ret.return_number.astype(np.int32),
-                       "part_id": e_part[re], "part_fraction": e_frac[re], "true_range_m": e_r[re],
-                       "x_mrf_m": e_xyz[re, 0], "y_mrf_m": e_xyz[re, 1], "z_mrf_m": e_xyz[re, 2]})
+                       "part_id": e_part[valid][re], "part_fraction": e_frac[valid][re],
+                       "true_range_m": e_tr[valid][re],
+                       "x_mrf_m": xyz[:, 0], "y_mrf_m": xyz[:, 1], "z_mrf_m": xyz[:, 2]})
 
         # ---------------------------------------------------------------- truth of each pulse
-        krow, kpart, frac, dom_id, dom_f, sec_id, sec_f, miss, n_parts = pulse_truth(part, layout.weight)
+        krow, kpart, frac = compact_parts(kp, kf, nk)
         out_pt.append({"pulse": pb.pulse[krow], "part_id": kpart, "energy_fraction": frac})
-        c = 0  # the centre sub-ray is the boresight
-        bh = res.hit.reshape(P, N)[:, c]
-        bp = res.point_mrf_m.reshape(P, N, 3)[:, c]
         out_t.append({
             "pulse": pb.pulse, "t": pb.t, "frame": pb.frame, "line": pb.line, "sample": pb.sample,
             "az_rad": az, "el_rad": el, "x_mrf_m": org[:, 0], "y_mrf_m": org[:, 1], "z_mrf_m": org[:, 2],
             "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2], "qw": q[:, 3],
-            "hit": bh, "hit_x_mrf_m": bp[:, 0], "hit_y_mrf_m": bp[:, 1], "hit_z_mrf_m": bp[:, 2],
-            "hit_part_id": part[:, c], "hit_range_m": rng[:, c],
+            "hit": b_hit, "hit_x_mrf_m": b_xyz[:, 0], "hit_y_mrf_m": b_xyz[:, 1], "hit_z_mrf_m": b_xyz[:, 2],
+            "hit_part_id": b_part, "hit_range_m": b_rng,
             "dominant_part_id": dom_id, "dominant_fraction": dom_f, "second_part_id": sec_id,
             "second_fraction": sec_f, "miss_fraction": miss, "n_parts": n_parts, "mixedness": 1.0 - dom_f,
             "n_returns": np.bincount(rows, minlength=P).astype(np.int32),
@@ -200,6 +215,7 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
         t4 = time.perf_counter()
         timing["pose_s"] += t1 - t0
         timing["cast_s"] += t2 - t1
+        timing["trace_s"] += t2 - t1
         timing["waveform_s"] += t3 - t2
         timing["other_s"] += t4 - t3
         n_sub += P * N

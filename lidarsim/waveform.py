@@ -40,6 +40,8 @@ DROP_NOISE_SIGMAS = 8.0  # a segment peaking below threshold - 8 noise sigma is 
 FWHM_PER_SIGMA = 2.0 * np.sqrt(2.0 * np.log(2.0))
 TIMING_CODE = {"peak": 0, "cfd": 1, "leading_edge": 2}
 
+MAX_EXTENT_M = 200.0  # cap of a sub-ray cell's range extent (grazing incidence)
+
 
 def range_sigma_m(cfg: WaveformConfig) -> float:
     return C_M_S * cfg.pulse_fwhm_ns * 1e-9 / FWHM_PER_SIGMA / 2.0
@@ -79,7 +81,7 @@ class Waveforms:
 
 
 def cell_range_extent_m(range_m: np.ndarray, cos_incidence: np.ndarray, cell_width_rad: np.ndarray,
-                        max_extent_m: float = 200.0) -> np.ndarray:
+                        max_extent_m: float = MAX_EXTENT_M) -> np.ndarray:
     """Range extent of a sub-ray's cell on a locally planar surface: R tan(a) * cell width (a: the
     incidence angle; the range grows by R tan(a) per radian across the footprint)."""
     c = np.clip(np.asarray(cos_incidence, float), 1e-3, 1.0)
@@ -97,11 +99,11 @@ def build_waveforms(range_m: np.ndarray, power_w: np.ndarray, cfg: WaveformConfi
 
     which is P exp(-(r - R)^2 / 2 s^2) for a -> 0 and keeps the echo energy for any a.
     Each echo is evaluated only over its own support (a compiled loop per sub-ray, parallel over segments; the erf terms
-    only within 6 s of the box edges, from a lattice table of Phi, +-1 beyond), so the cost is O(support) per contributing
+    only within 6 s of the box edges, from a lattice table of Phi and phi, +-1 beyond), so the cost is O(support) per contributing
     sub-ray with no temporaries. With skip_undetectable (the scan loop), a segment whose summed
     sub-ray peaks stay below `threshold - DROP_NOISE_SIGMAS noise` (exactly `threshold` without noise)
     cannot give a detection and is not sampled (nor given noise). Noise is not added here."""
-    from lidarsim._kernels import phi_lattice, plan_segments, sample_echoes
+    from lidarsim._kernels import edge_lattice, plan_segments, sample_echoes
 
     P, N = range_m.shape
     sig, bm = range_sigma_m(cfg), bin_m(cfg)
@@ -122,7 +124,7 @@ def build_waveforms(range_m: np.ndarray, power_w: np.ndarray, cfg: WaveformConfi
         np.cumsum(seg_len[:-1], out=seg_off[1:])
     L = int(seg_len.sum())
     w = sample_echoes(rng.ravel(), pw.ravel(), ext.ravel(), sub_index, seg_sub0, seg_off, seg_bin0, seg_len, L,
-                      sig, pad, bm, BOX_AS_GAUSSIAN, phi_lattice(bm / sig))
+                      sig, pad, bm, BOX_AS_GAUSSIAN, *edge_lattice(bm / sig))
     return Waveforms(samples_w=w, seg_pulse=seg_pulse, seg_offset=seg_off, seg_bin0=seg_bin0, seg_len=seg_len,
                      sub_row=sub_row, sub_seg=sub_seg, sub_index=sub_index, bin_m=bm, sigma_m=sig,
                      seg_sub0=seg_sub0)

@@ -123,3 +123,92 @@ def test_box_echo_samples_equal_the_closed_form():
         else:
             want = 1e-6 * s * np.sqrt(2 * np.pi) / a[i] * (ndtr((r - R[i] + a[i] / 2) / s) - ndtr((r - R[i] - a[i] / 2) / s))
         assert np.abs(got - want).max() <= 1e-8 * want.max(), (a[i], np.abs(got - want).max() / want.max())
+
+
+def test_fused_chain_equals_the_array_kernels():
+    """lidarsim._fused.pulse_chain (per pulse: refine, lidar equation, waveform, peaks, truth) gives
+    what the array kernels give on the same Mitsuba hits (noise off): refine_hits, power_extent,
+    build_waveforms(skip_undetectable), detect, echo_truth and pulse_truth."""
+    from lidarsim._fused import pulse_chain
+    from lidarsim._kernels import beam_axes_mrf, echo_truth, refine_hits
+    from lidarsim.beam import beam_layout
+    from lidarsim.scan import chain_constants
+    from lidarsim.waveform import build_waveforms, detect
+
+    geom = small_geometry("analytic")
+    cfg = exact_cfg(beam={"divergence_mrad": 3.0, "n_subrays": 19},
+                    scan={"samples_per_line": 80, "lines_per_frame": 40, "line_period_s": 80 / 8000})
+    fn = static_pose_fn([-6.0, 2.5, 215.0], 0.0, 0.0)
+    pulses = scan_pulses(cfg.scan, 0.0, 40 * 80 / 8000 - 1e-6)
+    P = len(pulses)
+    lay = beam_layout(cfg.beam.divergence_mrad * 1e-3, cfg.beam.n_subrays, cfg.beam.truncation)
+    N = lay.n
+    pose = fn(pulses.t)
+    R = pose.rotation.as_matrix().reshape(P, 3, 3)
+    org = np.ascontiguousarray(np.broadcast_to(pose.translation_m, (P, 3)), dtype=float)
+    B, A, E, beams32 = beam_axes_mrf(pulses.az_cmd_rad, pulses.el_cmd_rad, R, org,
+                                     np.asarray(geom.bundle.origin_mrf_m, float))
+    scene, det = chain_constants(cfg, geom, lay, np.uint64(0))
+    off = scene[10]
+    t32, shape, prim = geom.trace_beams(beams32, off)
+    pid = np.arange(P, dtype=np.int64)
+    (n_echo, e_rng, e_amp, e_part, e_frac, e_tr, e_xyz, b_hit, b_rng, b_part, b_xyz,
+     nk, kp, kf, dom_id, dom_f, sec_id, sec_f, miss, n_parts) = pulse_chain(
+        np.arange(P, dtype=np.int64), org, B, A, E, t32, shape, prim, *scene, pid, *det, 8)
+
+    # the array path on the same hits
+    d = B[:, None, :] + off[None, :, 0, None] * A[:, None, :] + off[None, :, 1, None] * E[:, None, :]
+    d = (d / np.linalg.norm(d, axis=2, keepdims=True)).reshape(-1, 3)
+    hit, rng, part, cosi, pt = refine_hits(org, d, t32, shape, prim, *scene[:8], scene[8], N)
+    k_pow, atm_k, r_gate, max_ext = scene[13:17]
+    pw, ext = power_extent(rng, cosi, part, scene[9], lay.weight, lay.cell_width_rad, k_pow, atm_k, r_gate, max_ext)
+    wf = build_waveforms(rng.reshape(P, N), pw.reshape(P, N), cfg.waveform, ext.reshape(P, N),
+                         skip_undetectable=True)
+    ech = detect(wf, cfg.waveform)
+    seg0 = np.searchsorted(ech.seg, np.arange(len(wf.seg_len) + 1))
+    t_part, t_frac, t_rng, t_xyz = echo_truth(wf.sub_index, wf.seg_sub0, rng, pw, part, pt, seg0, ech.range_m)
+
+    assert n_echo.max() <= 8 and len(ech.row) > 1000
+    assert (np.bincount(ech.row, minlength=P) == n_echo).all()
+    assert (n_echo >= 2).sum() > 10  # pulses straddling an edge, split into two echoes
+    valid = np.arange(8)[None, :] < n_echo[:, None]
+    np.testing.assert_allclose(e_rng[valid], ech.range_m, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(e_amp[valid], ech.amplitude_w, rtol=1e-9, atol=0)
+    assert (e_part[valid] == t_part).all()
+    np.testing.assert_allclose(e_frac[valid], t_frac, rtol=0, atol=1e-9)  # directions differ by ulps
+    np.testing.assert_allclose(e_tr[valid], t_rng, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(e_xyz[valid], t_xyz, rtol=0, atol=1e-9)
+    assert (b_hit == hit[::N]).all() and (b_part == part[::N]).all()
+    np.testing.assert_allclose(b_rng[b_hit], rng[::N][b_hit], rtol=0, atol=1e-9)
+    want = pulse_truth(part.reshape(P, N), lay.weight)
+    for got, w in zip((dom_id, dom_f, sec_id, sec_f, miss, n_parts), want[-6:]):
+        np.testing.assert_allclose(got, w, rtol=0, atol=1e-12)
+
+
+def test_counter_normals_are_standard_normal_and_independent():
+    """The receiver noise of bin k of pulse p is a pure function of (key, p, k): standard normal
+    (mean, variance, Kolmogorov-Smirnov and tail mass within their sampling tolerances), uncorrelated
+    between neighbouring bins and pulses and between keys, and the same whatever the order or
+    batching of the calls."""
+    from scipy import stats
+
+    from lidarsim._fused import counter_normals
+
+    n_p, n_k = 2000, 500
+    pulse = np.repeat(np.arange(n_p, dtype=np.int64), n_k)
+    k = np.tile(np.arange(n_k, dtype=np.int64) + 3000, n_p)
+    z = counter_normals(np.uint64(12345), pulse, k)
+    n = len(z)  # 1e6
+    assert abs(z.mean()) < 5 / np.sqrt(n)
+    assert abs(z.var() - 1) < 5 * np.sqrt(2 / n)
+    assert stats.kstest(z, "norm").pvalue > 1e-3
+    tail = np.mean(np.abs(z) > 3.0)
+    p3 = 2 * stats.norm.sf(3.0)
+    assert abs(tail - p3) < 5 * np.sqrt(p3 / n)
+    zz = z.reshape(n_p, n_k)
+    for a, b in ((zz[:, :-1], zz[:, 1:]), (zz[:-1], zz[1:])):
+        assert abs(np.corrcoef(a.ravel(), b.ravel())[0, 1]) < 5 / np.sqrt(a.size)
+    z2 = counter_normals(np.uint64(12346), pulse, k)
+    assert abs(np.corrcoef(z, z2)[0, 1]) < 5 / np.sqrt(n)
+    perm = np.random.default_rng(0).permutation(n)[: n // 10]
+    assert counter_normals(np.uint64(12345), pulse[perm], k[perm]).tobytes() == z[perm].tobytes()
