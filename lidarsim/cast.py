@@ -25,6 +25,19 @@ def mi_dr():
     return drjit
 
 
+def park_drjit_workers() -> None:
+    """Put Dr.Jit's CPU worker threads to sleep now. After a kernel they spin for tens of
+    milliseconds before sleeping (nanothread's idle spin), and on a 2-core machine that slows the
+    numba kernels which follow by ~40 % (measured: pulse_chain 33 -> 24 ms per 4 hdt1b frames).
+    Recreating the pool at the same size starts its workers parked; the thread count is unchanged
+    (and nothing happens on a GPU variant, whose pool is idle)."""
+    dr = mi_dr()
+    n = dr.thread_count()
+    if n > 1:
+        dr.set_thread_count(1)
+        dr.set_thread_count(n)
+
+
 KIND_NONE, KIND_SPHERE, KIND_MESH, KIND_PLANE = 0, 1, 2, 3
 
 
@@ -104,7 +117,9 @@ class SceneGeometry:
                        mi.Vector3f(mi.Float(dx), mi.Float(dy), mi.Float(dz)))
         pi = self.bundle.scene.ray_intersect_preliminary(ray, coherent=coherent)
         mi_dr().eval(pi.t, pi.shape_index, pi.prim_index)  # one traversal kernel for all three outputs
-        return pi.t.numpy(), pi.shape_index.numpy(), pi.prim_index.numpy()
+        out = pi.t.numpy(), pi.shape_index.numpy(), pi.prim_index.numpy()
+        park_drjit_workers()
+        return out
 
     def trace_beams(self, beams32: np.ndarray, offsets: np.ndarray, coherent: bool = False):
         """(t, shape_index, prim_index) numpy arrays for the N sub-rays of each of P pulses (ray
@@ -130,7 +145,9 @@ class SceneGeometry:
         ray = mi.Ray3f(mi.Point3f(g[0], g[1], g[2]), d)
         pi = self.bundle.scene.ray_intersect_preliminary(ray, coherent=coherent)
         dr.eval(pi.t, pi.shape_index, pi.prim_index)  # one kernel: sub-ray expansion and traversal
-        return pi.t.numpy(), pi.shape_index.numpy(), pi.prim_index.numpy()
+        out = pi.t.numpy(), pi.shape_index.numpy(), pi.prim_index.numpy()
+        park_drjit_workers()
+        return out
 
     def trace_f32(self, origins_mrf: np.ndarray, dirs_mrf: np.ndarray, coherent: bool = False):
         """(t float32-derived, shape_index, prim_index) numpy arrays for M rays (one Dr.Jit call)."""

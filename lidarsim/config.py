@@ -125,5 +125,5 @@ class LidarConfig(StrictModel):
     hemisphere_mode: Literal["analytic", "mesh"] = "analytic"
     noise: bool = True  # False: no mirror, encoder, range or waveform noise (exact instrument)
     frames_per_batch: Annotated[int, Field(ge=1)] = 4  # frames per ray_intersect call
-    coherent: bool = False  # ray_intersect_preliminary(coherent=...)
+    coherent: bool = True  # ray_intersect_preliminary(coherent=...): same hits, about 2x faster here
     target_min_returns: Annotated[int, Field(ge=1)] = 50  # a frame "sees the target" with this many

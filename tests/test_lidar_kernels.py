@@ -78,7 +78,7 @@ def test_pulse_truth_kernel_equals_the_unique_bookkeeping():
         assert (sec_id[p], sec_f[p]) == ((hi[1], hf[1]) if len(hi) > 1 else (0, 0.0))
 
 
-def test_results_do_not_depend_on_the_thread_count():
+def test_results_do_not_depend_on_the_thread_count_or_the_coherent_flag():
     geom = small_geometry("analytic")
     cfg = exact_cfg(noise=True, beam={"divergence_mrad": 2.0, "n_subrays": 19},
                     scan={"samples_per_line": 80, "lines_per_frame": 20, "line_period_s": 80 / 8000})
@@ -92,6 +92,7 @@ def test_results_do_not_depend_on_the_thread_count():
             recs.append(simulate_scan(cfg, geom, pulses, fn, seed=4))
     finally:
         numba.set_num_threads(n0)
+    recs.append(simulate_scan(cfg.model_copy(update={"coherent": not cfg.coherent}), geom, pulses, fn, seed=4))
     assert len(recs[0].returns["t"]) > 100
     for a in recs[1:]:
         for tab in ("returns", "truth", "returns_truth", "parts_truth"):
