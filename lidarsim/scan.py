@@ -126,18 +126,21 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
     off = scene_args[10]
     origin = np.asarray(geometry.bundle.origin_mrf_m, float)
     cap_e = max(4, wcfg.max_returns)
+    if len(pulses) > 1 and np.any(np.diff(pulses.frame) < 0):
+        raise ValueError("pulses: frame numbers must ascend (pulses sorted by time, each frame contiguous)")
     frames = np.unique(pulses.frame)
     out_r, out_t, out_rt, out_pt = [], [], [], []
     timing = {"pose_s": 0.0, "cast_s": 0.0, "trace_s": 0.0, "waveform_s": 0.0, "other_s": 0.0}
     n_sub = 0
     for b0 in range(0, len(frames), cfg.frames_per_batch):
         fb = frames[b0:b0 + cfg.frames_per_batch]
-        sel = np.flatnonzero((pulses.frame >= fb[0]) & (pulses.frame <= fb[-1]))
-        if len(sel) == 0:
+        lo, hi = np.searchsorted(pulses.frame, [fb[0], fb[-1] + 1])  # frames ascend, each contiguous
+        if hi <= lo:
             continue
+        sel = slice(lo, hi)
         t0 = time.perf_counter()
         pb = pulses.take(sel)
-        P = len(sel)
+        P = hi - lo
         az = pb.az_cmd_rad + jit[sel, 0]
         el = pb.el_cmd_rad + jit[sel, 1]
         fast_pose = getattr(pose_fn, "arrays", None)
@@ -179,8 +182,8 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
         ret = select_returns(ech, wcfg)
         rows = ret.row
         r_meas = ech.range_m[ret.echo] + _range_noise(cfg, pb.frame[rows], fb, seed)
-        az_e = az[rows] + enc[sel[rows], 0]
-        el_e = el[rows] + enc[sel[rows], 1]
+        az_e = az[rows] + enc[lo + rows, 0]
+        el_e = el[rows] + enc[lo + rows, 1]
         p_l = r_meas[:, None] * direction_l(az_e, el_e)
         out_r.append({
             "pulse": pb.pulse[rows], "t": pb.t[rows], "frame": pb.frame[rows], "line": pb.line[rows],
