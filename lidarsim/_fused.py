@@ -21,8 +21,8 @@ import math
 import numba
 import numpy as np
 
-from lidarsim._kernels import (assign_segment, close_segment, plan_pulse, power_extent_one, pulse_parts, refine_one,
-                               sample_subray, segment_peaks)
+from lidarsim._kernels import (assign_segment, close_segment, plan_pulse, power_extent_one, pulse_parts,
+                               pulse_parts_arrays, refine_one, sample_subray, segment_peaks)
 
 # ------------------------------------------------------------------------------ counter-based normals
 _ZIG_C = 128
@@ -127,6 +127,17 @@ def counter_normals(key, pulse, k):
 _CHUNK = 64  # pulses per parallel work item (scratch arrays are allocated per item)
 
 
+@numba.njit(cache=True)
+def _segment_scratch(cap_w, N):
+    """Scratch of one pulse's waveform (cap_w bins), its echoes (at most one per two bins, plus one
+    per sub-ray) and their truth: w, dif, xr, xa, xpart, xfrac, xtr, xxyz, pe, pq, chosen, parts, pows."""
+    cap_x = cap_w // 2 + N + 1
+    return (np.empty(cap_w), np.empty(cap_w + 1), np.empty(cap_x), np.empty(cap_x), np.zeros(cap_x, np.int32),
+            np.zeros(cap_x), np.zeros(cap_x), np.zeros((cap_x, 3)), np.empty(N + cap_x, np.int64),
+            np.empty(N + cap_x, np.int64), np.empty(cap_x, np.bool_), np.empty(N + cap_x, np.int32),
+            np.empty(N + cap_x))
+
+
 @numba.njit(cache=True, parallel=True, boundscheck=False)
 def pulse_chain(rows, org, B, A, E, t32, shape, prim, kind, sph_c, sph_r, pl_n, pl_d, face_offset, face_v0, face_n,
                 shape_part, refl, off, weight, cell_width, k_pow, atm_k, r_gate, max_ext,
@@ -152,15 +163,7 @@ def pulse_chain(rows, org, B, A, E, t32, shape, prim, kind, sph_c, sph_r, pl_n, 
     b_rng = np.empty(R_)
     b_part = np.zeros(R_, np.int32)
     b_xyz = np.empty((R_, 3))
-    nk = np.zeros(R_, np.int64)
-    kp = np.empty((R_, N), np.int32)
-    kf = np.empty((R_, N))
-    dom_id = np.zeros(R_, np.int32)
-    dom_f = np.zeros(R_)
-    sec_id = np.zeros(R_, np.int32)
-    sec_f = np.zeros(R_)
-    miss = np.zeros(R_)
-    n_parts = np.zeros(R_, np.int32)
+    nk, kp, kf, dom_id, dom_f, sec_id, sec_f, miss, n_parts = pulse_parts_arrays(R_, N)
     nchunk = (R_ + _CHUNK - 1) // _CHUNK
     for ch in numba.prange(nchunk):
         inv_norm = np.empty(N)  # b, e_az, e_el are orthonormal: |b + u e_az + v e_el| = sqrt(1 + u^2 + v^2)
@@ -180,20 +183,7 @@ def pulse_chain(rows, org, B, A, E, t32, shape, prim, kind, sph_c, sph_r, pl_n, 
         gl = np.empty(N, np.int64)
         gn = np.empty(N, np.int64)
         cap_w = 512
-        w = np.empty(cap_w)
-        dif = np.empty(cap_w + 1)
-        cap_x = cap_w // 2 + N + 1
-        xr = np.empty(cap_x)
-        xa = np.empty(cap_x)
-        xpart = np.zeros(cap_x, np.int32)
-        xfrac = np.zeros(cap_x)
-        xtr = np.zeros(cap_x)
-        xxyz = np.zeros((cap_x, 3))
-        pe = np.empty(N + cap_x, np.int64)
-        pq = np.empty(N + cap_x, np.int64)
-        chosen = np.empty(cap_x, np.bool_)
-        parts = np.empty(N + cap_x, np.int32)
-        pows = np.empty(N + cap_x)
+        w, dif, xr, xa, xpart, xfrac, xtr, xxyz, pe, pq, chosen, parts, pows = _segment_scratch(cap_w, N)
         for r in range(ch * _CHUNK, min(R_, (ch + 1) * _CHUNK)):
             p = rows[r]
             o0, o1, o2 = org[p, 0], org[p, 1], org[p, 2]
@@ -239,20 +229,7 @@ def pulse_chain(rows, org, B, A, E, t32, shape, prim, kind, sph_c, sph_r, pl_n, 
                 L += gl[h]
             if L > cap_w:
                 cap_w = 2 * L
-                w = np.empty(cap_w)
-                dif = np.empty(cap_w + 1)
-                cap_x = cap_w // 2 + N + 1
-                xr = np.empty(cap_x)
-                xa = np.empty(cap_x)
-                xpart = np.zeros(cap_x, np.int32)
-                xfrac = np.zeros(cap_x)
-                xtr = np.zeros(cap_x)
-                xxyz = np.zeros((cap_x, 3))
-                pe = np.empty(N + cap_x, np.int64)
-                pq = np.empty(N + cap_x, np.int64)
-                chosen = np.empty(cap_x, np.bool_)
-                parts = np.empty(N + cap_x, np.int32)
-                pows = np.empty(N + cap_x)
+                w, dif, xr, xa, xpart, xfrac, xtr, xxyz, pe, pq, chosen, parts, pows = _segment_scratch(cap_w, N)
             pk = pulse_key(noise_key, pulse_id[p])
             o = 0
             s0 = 0

@@ -674,6 +674,14 @@ def pulse_parts(part, i0, N, weight, kp, kf):
     return m, dom_id, dom_f, sec_id, sec_f, miss, n_parts
 
 
+@numba.njit(cache=True)
+def pulse_parts_arrays(P, N):
+    """The outputs of pulse_parts for P pulses of N sub-rays: nk, kp, kf, dominant id and share,
+    second id and share, miss share, parts touched."""
+    return (np.zeros(P, np.int64), np.empty((P, N), np.int32), np.empty((P, N)), np.zeros(P, np.int32), np.zeros(P),
+            np.zeros(P, np.int32), np.zeros(P), np.zeros(P), np.zeros(P, np.int32))
+
+
 @numba.njit(cache=True, parallel=True)
 def pulse_truth(part, weight):
     """The split of each pulse's energy over parts: part (P, N) of each sub-ray, weight (N,).
@@ -682,15 +690,7 @@ def pulse_truth(part, weight):
     miss share and the number of parts touched."""
     P, N = part.shape
     fpart = part.ravel()
-    kp = np.empty((P, N), np.int32)
-    kf = np.empty((P, N))
-    nk = np.zeros(P, np.int64)
-    dom_id = np.zeros(P, np.int32)
-    dom_f = np.zeros(P)
-    sec_id = np.zeros(P, np.int32)
-    sec_f = np.zeros(P)
-    miss = np.zeros(P)
-    n_parts = np.zeros(P, np.int32)
+    nk, kp, kf, dom_id, dom_f, sec_id, sec_f, miss, n_parts = pulse_parts_arrays(P, N)
     for p in numba.prange(P):
         nk[p], dom_id[p], dom_f[p], sec_id[p], sec_f[p], miss[p], n_parts[p] = pulse_parts(
             fpart, p * N, N, weight, kp[p], kf[p])
