@@ -510,13 +510,6 @@ def sample_echoes(fr, fp, fa, sub_index, seg_sub0, seg_offset, seg_bin0, seg_len
     return w
 
 
-@numba.njit(cache=True, parallel=True)
-def add_scaled(w, lo, z, scale):
-    """w[lo + k] += scale * z[k] (the receiver noise, z standard normals), in float64."""
-    for k in numba.prange(len(z)):
-        w[lo + k] += scale * np.float64(z[k])
-
-
 # ------------------------------------------------------------------------------ truth
 @numba.njit(cache=True, inline="always")
 def assign_segment(sub_index, s0, ns, fr, fp, fpart, pt, ech_range, e0, ne, pe, pq, chosen, parts, pows,

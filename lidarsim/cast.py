@@ -109,14 +109,12 @@ class SceneGeometry:
         return SceneGeometry(bundle, kind, cen, rad, pn, pd, offs, v0, n)
 
     # ------------------------------------------------------------------------------ casting
-    def trace_rays32(self, ox, oy, oz, dx, dy, dz, coherent: bool = False):
-        """(t, shape_index, prim_index) numpy arrays for M rays given as contiguous float32 arrays in
-        the render frame (one Dr.Jit call: numpy in, one traversal kernel, numpy out)."""
-        mi = mitsuba()
-        ray = mi.Ray3f(mi.Point3f(mi.Float(ox), mi.Float(oy), mi.Float(oz)),
-                       mi.Vector3f(mi.Float(dx), mi.Float(dy), mi.Float(dz)))
+    def _hits(self, ray, coherent: bool):
+        """(t, shape_index, prim_index) numpy arrays of one Dr.Jit ray batch: one traversal kernel for
+        all three outputs (one dr.eval), then the workers parked for the numba code that follows."""
+        dr = mi_dr()
         pi = self.bundle.scene.ray_intersect_preliminary(ray, coherent=coherent)
-        mi_dr().eval(pi.t, pi.shape_index, pi.prim_index)  # one traversal kernel for all three outputs
+        dr.eval(pi.t, pi.shape_index, pi.prim_index)
         out = pi.t.numpy(), pi.shape_index.numpy(), pi.prim_index.numpy()
         park_drjit_workers()
         return out
@@ -142,40 +140,30 @@ class SceneGeometry:
         v = dr.gather(mi.Float, ov, j)
         d = dr.normalize(mi.Vector3f(g[3] + u * g[6] + v * g[9], g[4] + u * g[7] + v * g[10],
                                      g[5] + u * g[8] + v * g[11]))
-        ray = mi.Ray3f(mi.Point3f(g[0], g[1], g[2]), d)
-        pi = self.bundle.scene.ray_intersect_preliminary(ray, coherent=coherent)
-        dr.eval(pi.t, pi.shape_index, pi.prim_index)  # one kernel: sub-ray expansion and traversal
-        out = pi.t.numpy(), pi.shape_index.numpy(), pi.prim_index.numpy()
-        park_drjit_workers()
-        return out
+        return self._hits(mi.Ray3f(mi.Point3f(g[0], g[1], g[2]), d), coherent)
 
     def trace_f32(self, origins_mrf: np.ndarray, dirs_mrf: np.ndarray, coherent: bool = False):
         """(t float32-derived, shape_index, prim_index) numpy arrays for M rays (one Dr.Jit call)."""
+        mi = mitsuba()
         o = np.asarray(origins_mrf, float) - self.bundle.origin_mrf_m
-        o32 = [np.ascontiguousarray(o[:, i], dtype=np.float32) for i in range(3)]
-        d32 = [np.ascontiguousarray(dirs_mrf[:, i], dtype=np.float32) for i in range(3)]
-        return self.trace_rays32(*o32, *d32, coherent=coherent)
+        o32 = [mi.Float(np.ascontiguousarray(o[:, i], dtype=np.float32)) for i in range(3)]
+        d32 = [mi.Float(np.ascontiguousarray(dirs_mrf[:, i], dtype=np.float32)) for i in range(3)]
+        return self._hits(mi.Ray3f(mi.Point3f(*o32), mi.Vector3f(*d32)), coherent)
 
-    def cast(self, origins_mrf: np.ndarray, dirs_mrf: np.ndarray, coherent: bool = False,
-             rays32: tuple | None = None, rays_per_origin: int = 1) -> CastResult:
-        """rays32: the same rays already as float32 render-frame arrays (ox, oy, oz, dx, dy, dz);
-        rays_per_origin: consecutive rays sharing one row of origins_mrf (a pulse's sub-rays; only
-        with rays32)."""
+    def cast(self, origins_mrf: np.ndarray, dirs_mrf: np.ndarray, coherent: bool = False) -> CastResult:
+        """M rays (MRF origins and unit directions, (M, 3) each): the Mitsuba trace, then every hit
+        re-solved in float64 against the primitive it hit."""
         import time
 
         from lidarsim._kernels import refine_hits
 
         o = np.ascontiguousarray(origins_mrf, dtype=float)
         d = np.ascontiguousarray(dirs_mrf, dtype=float)
-        if rays32 is None and rays_per_origin != 1:
-            o = np.repeat(o, rays_per_origin, axis=0)
-            rays_per_origin = 1
         t_start = time.perf_counter()
-        t32, shape, prim = self.trace_rays32(*rays32, coherent=coherent) if rays32 is not None \
-            else self.trace_f32(o, d, coherent)
+        t32, shape, prim = self.trace_f32(o, d, coherent)
         trace_s = time.perf_counter() - t_start
         hit, t, part, cosi, point = refine_hits(
             o, d, t32, shape, prim, self.kind,
             self.sphere_center_mrf_m, self.sphere_radius_m, self.plane_normal, self.plane_d_m, self.face_offset,
-            self.face_v0, self.face_normal, np.asarray(self.bundle.shape_part_id, np.int32), int(rays_per_origin))
+            self.face_v0, self.face_normal, np.asarray(self.bundle.shape_part_id, np.int32), 1)
         return CastResult(hit=hit, range_m=t, part_id=part, cos_incidence=cosi, point_mrf_m=point, trace_s=trace_s)

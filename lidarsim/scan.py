@@ -78,7 +78,8 @@ def chain_constants(cfg: LidarConfig, geometry: SceneGeometry, layout: BeamLayou
     shape, prim, *scene, pulse_id, *detection, cap_e). The constants are those of
     waveform.build_waveforms(skip_undetectable=True) and waveform.detect."""
     from lidarsim._kernels import edge_lattice
-    from lidarsim.waveform import BOX_AS_GAUSSIAN, DROP_NOISE_SIGMAS, PROMINENCE_FRACTION, TIMING_CODE, bin_m
+    from lidarsim.waveform import (BOX_AS_GAUSSIAN, PROMINENCE_FRACTION, TIMING_CODE, bin_m, peak_windows_bins,
+                                   sampling_floors_w)
 
     wcfg = cfg.waveform
     rc = cfg.radiometry
@@ -88,10 +89,8 @@ def chain_constants(cfg: LidarConfig, geometry: SceneGeometry, layout: BeamLayou
     sig, bm = range_sigma_m(wcfg), bin_m(wcfg)
     pad = PAD_SIGMAS * sig
     r_gate = wcfg.max_range_m + pad
-    floor_w = 0.01 * wcfg.noise_power_w if wcfg.noise_power_w > 0 else 1e-3 * wcfg.threshold_w
-    drop_w = max(wcfg.threshold_w - DROP_NOISE_SIGMAS * wcfg.noise_power_w, 0.0)
-    half = max(int(round(wcfg.pulse_fwhm_ns / 2 / wcfg.bin_ns)), 1)
-    wlen_half = int(np.ceil(8 * wcfg.pulse_fwhm_ns / wcfg.bin_ns))
+    floor_w, drop_w = sampling_floors_w(wcfg)
+    half, wlen_half = peak_windows_bins(wcfg)
     noise_add = wcfg.noise_power_w if cfg.noise else 0.0
     off = np.ascontiguousarray(layout.transverse_offsets())
     g = geometry

@@ -89,6 +89,20 @@ def cell_range_extent_m(range_m: np.ndarray, cos_incidence: np.ndarray, cell_wid
     return np.minimum(R * np.sqrt(1.0 - c * c) / c * cell_width_rad, max_extent_m)
 
 
+def sampling_floors_w(cfg: WaveformConfig) -> tuple[float, float]:
+    """(floor, drop) in W: a sub-ray whose spread echo peaks below `floor` (1 % of the noise, or 1e-3
+    of the threshold without noise) cannot change a detection and is not sampled; a segment whose
+    summed sub-ray peaks stay below `drop` (threshold - DROP_NOISE_SIGMAS noise) cannot be detected."""
+    floor_w = 0.01 * cfg.noise_power_w if cfg.noise_power_w > 0 else 1e-3 * cfg.threshold_w
+    drop_w = max(cfg.threshold_w - DROP_NOISE_SIGMAS * cfg.noise_power_w, 0.0)
+    return floor_w, drop_w
+
+
+def peak_windows_bins(cfg: WaveformConfig) -> tuple[int, int]:
+    """(half, wlen_half) in bins: non-maximum suppression within +-FWHM/2, prominence window +-8 FWHM."""
+    return max(int(round(cfg.pulse_fwhm_ns / 2 / cfg.bin_ns)), 1), int(np.ceil(8 * cfg.pulse_fwhm_ns / cfg.bin_ns))
+
+
 def build_waveforms(range_m: np.ndarray, power_w: np.ndarray, cfg: WaveformConfig,
                     extent_m: np.ndarray | None = None, skip_undetectable: bool = False) -> Waveforms:
     """range_m, power_w, extent_m: (P, N) per sub-ray; a sub-ray contributes where power > 0 and
@@ -112,10 +126,9 @@ def build_waveforms(range_m: np.ndarray, power_w: np.ndarray, cfg: WaveformConfi
     pw = np.ascontiguousarray(power_w, dtype=float)
     ext = np.zeros_like(rng) if extent_m is None else np.ascontiguousarray(np.broadcast_to(extent_m, rng.shape),
                                                                            dtype=float)
-    # a sub-ray whose spread echo peaks below 1 % of the noise (or 1e-3 of the threshold without
-    # noise) cannot change a detection: it is not sampled
-    floor_w = 0.01 * cfg.noise_power_w if cfg.noise_power_w > 0 else 1e-3 * cfg.threshold_w
-    drop_w = max(cfg.threshold_w - DROP_NOISE_SIGMAS * cfg.noise_power_w, 0.0) if skip_undetectable else -1.0
+    floor_w, drop_w = sampling_floors_w(cfg)
+    if not skip_undetectable:
+        drop_w = -1.0
     sub_index, sub_row, sub_seg, seg_pulse, seg_bin0, seg_len, seg_sub0 = plan_segments(
         rng, pw, ext, sig, pad, bm, floor_w, drop_w)
     ng = len(seg_len)
@@ -153,8 +166,7 @@ def detect(wf: Waveforms, cfg: WaveformConfig) -> Echoes:
     if len(wf.samples_w) == 0:
         z = np.zeros(0, np.int64)
         return Echoes(z, np.zeros(0), np.zeros(0), z)
-    half = max(int(round(cfg.pulse_fwhm_ns / 2 / cfg.bin_ns)), 1)
-    wlen_half = int(np.ceil(8 * cfg.pulse_fwhm_ns / cfg.bin_ns))
+    half, wlen_half = peak_windows_bins(cfg)
     row, rng, amp, seg, n = find_peaks(wf.samples_w, wf.seg_offset, wf.seg_len, wf.seg_bin0, wf.seg_pulse,
                                        cfg.threshold_w, half, wlen_half, cfg.noise_power_w, PROMINENCE_FRACTION,
                                        wf.bin_m, TIMING_CODE[cfg.timing], cfg.cfd_fraction, wf.sigma_m)
