@@ -30,8 +30,8 @@ def _campaign(tmp: Path, name: str, axes: list[dict], reps: int = 1) -> Path:
 
 
 def _timed(file: Path, out: Path, **kw) -> dict:
-    from campaign.executor import run_campaign
-    from campaign.sweep import load_and_expand
+    from hdtsim.campaign.executor import run_campaign
+    from hdtsim.campaign.sweep import load_and_expand
 
     exp = load_and_expand(file)
     stamps: list[float] = []
@@ -64,8 +64,8 @@ def main() -> None:
 
         os.environ["HDTSIM_CACHE"] = str(tmp / "cache_trivial")
         trivial = _campaign(tmp, "trivial", [], reps=args.trivial)  # one target, M seeds
-        from campaign.executor import prewarm_target
-        from campaign.sweep import load_and_expand
+        from hdtsim.campaign.executor import prewarm_target
+        from hdtsim.campaign.sweep import load_and_expand
 
         prewarm_target(load_and_expand(trivial).cases[0].config["target"])
         for w in (1, 2):

@@ -60,17 +60,17 @@ def main() -> None:
     ap.add_argument("--spp", type=int, default=256, help="spp of the mi.render reference")
     args = ap.parse_args()
 
-    from core.rundir import RunDir
-    from render import exposure as ex
-    from render.camera_model import CameraModel
-    from render.config import DigicamConfig
-    from render.digicam import DigicamRenderer, intensity_centroids, light_table
-    from render.digicam_simulate import frame_rng, render_frame
-    from render.scene import build_scene
-    from render.variant import mitsuba
-    from targets.build import build_target_into_run
-    from targets.config import TargetConfig
-    from targets.io import read_ply
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.render import exposure as ex
+    from hdtsim.render.camera_model import CameraModel
+    from hdtsim.render.config import DigicamConfig
+    from hdtsim.render.digicam import DigicamRenderer, intensity_centroids, light_table
+    from hdtsim.render.digicam_simulate import frame_rng, render_frame
+    from hdtsim.render.scene import build_scene
+    from hdtsim.render.variant import mitsuba
+    from hdtsim.targets.build import build_target_into_run
+    from hdtsim.targets.config import TargetConfig
+    from hdtsim.targets.io import read_ply
 
     raw = yaml.safe_load((ROOT / "campaign/scenarios/hdt1b.yaml").read_text())
     tcfg = TargetConfig.model_validate(raw["target"])

@@ -23,16 +23,16 @@ import numpy as np
 def main() -> None:
     quick = "--quick" in sys.argv
     repeat = int(sys.argv[sys.argv.index("--repeat") + 1]) if "--repeat" in sys.argv else 3
-    from campaign.scenario import load_scenario
-    from core.rundir import RunDir
-    from core.seeds import stream
-    from lidarsim.beam import beam_layout, subray_directions_l
-    from lidarsim.pattern import frame_period_s, scan_pulses
-    from lidarsim.scan import simulate_scan
-    from lidarsim.simulate import lidar_pose_fn, load_geometry, scan_into_run, scan_window
-    from sled.alignment import exact_alignment
-    from sled.trajectory import build_trajectory
-    from targets.build import build_target_into_run
+    from hdtsim.campaign.scenario import load_scenario
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.core.seeds import stream
+    from hdtsim.lidarsim.beam import beam_layout, subray_directions_l
+    from hdtsim.lidarsim.pattern import frame_period_s, scan_pulses
+    from hdtsim.lidarsim.scan import simulate_scan
+    from hdtsim.lidarsim.simulate import lidar_pose_fn, load_geometry, scan_into_run, scan_window
+    from hdtsim.sled.alignment import exact_alignment
+    from hdtsim.sled.trajectory import build_trajectory
+    from hdtsim.targets.build import build_target_into_run
 
     sc = load_scenario("hdt1b")
     run = RunDir(tempfile.mkdtemp(prefix="bench_lidar_"))
@@ -58,7 +58,7 @@ def main() -> None:
         runs against older lidarsim versions)."""
         import drjit as dr
 
-        from render.variant import mitsuba
+        from hdtsim.render.variant import mitsuba
 
         mi = mitsuba()
         layout = beam_layout(cfg.beam.divergence_mrad * 1e-3, n, cfg.beam.truncation)

@@ -22,15 +22,15 @@ from scipy.spatial.transform import Rotation
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from core.frames import Pose  # noqa: E402
-from pipeline.attitude import estimate_attitudes  # noqa: E402
-from pipeline.config import AttitudeConfig, HazardConfig, NavigationConfig  # noqa: E402
-from pipeline.hazards import MapFrame, detect_hazards  # noqa: E402
-from pipeline.ldm_position import intersect_range_curve, retro_curve  # noqa: E402
-from pipeline.motion_correction import motion_correct  # noqa: E402
-from pipeline.navigation import navigate  # noqa: E402
-from pipeline.site import select_site  # noqa: E402
-from pipeline.trajectory import EstimatedTrajectory  # noqa: E402
+from hdtsim.core.frames import Pose  # noqa: E402
+from hdtsim.pipeline.attitude import estimate_attitudes  # noqa: E402
+from hdtsim.pipeline.config import AttitudeConfig, HazardConfig, NavigationConfig  # noqa: E402
+from hdtsim.pipeline.hazards import MapFrame, detect_hazards  # noqa: E402
+from hdtsim.pipeline.ldm_position import intersect_range_curve, retro_curve  # noqa: E402
+from hdtsim.pipeline.motion_correction import motion_correct  # noqa: E402
+from hdtsim.pipeline.navigation import navigate  # noqa: E402
+from hdtsim.pipeline.site import select_site  # noqa: E402
+from hdtsim.pipeline.trajectory import EstimatedTrajectory  # noqa: E402
 
 
 def timed(label, fn, *a):
@@ -75,9 +75,9 @@ def main() -> None:
 
 
 def main_run(root: str) -> None:
-    from core.rundir import RunDir
-    from pipeline.config import PipelineConfig
-    from pipeline.process import process
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.pipeline.config import PipelineConfig
+    from hdtsim.pipeline.process import process
 
     run = RunDir(root)
     cfg = PipelineConfig.model_validate(run.read_manifest().get("config", {}).get("pipeline") or {})

@@ -45,9 +45,9 @@ def main() -> None:
     scenario = sys.argv[1] if len(sys.argv) > 1 else "hdt1b"
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["HDTSIM_CACHE"] = str(Path(tmp) / "cache")
-        from campaign import runner
-        from campaign.scenario import load_scenario
-        from core.rundir import RunDir
+        from hdtsim.campaign import runner
+        from hdtsim.campaign.scenario import load_scenario
+        from hdtsim.core.rundir import RunDir
 
         sc = load_scenario(scenario)
         run = RunDir(Path(tmp) / "run").create()

@@ -16,8 +16,8 @@ import yaml
 
 
 def _sections(name: str):
-    from sled.config import InstrumentsConfig, SledConfig
-    from targets.config import TargetConfig
+    from hdtsim.sled.config import InstrumentsConfig, SledConfig
+    from hdtsim.targets.config import TargetConfig
 
     raw = yaml.safe_load((Path(__file__).resolve().parents[1] / "campaign" / "scenarios" / f"{name}.yaml").read_text())
     return (TargetConfig.model_validate(raw["target"]), SledConfig.model_validate(raw.get("sled") or {}),
@@ -25,9 +25,9 @@ def _sections(name: str):
 
 
 def main(repeats: int = 3) -> None:
-    from core.rundir import RunDir
-    from sled.simulate import simulate_sled, write_sled_run
-    from targets.truth import build_truth
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.sled.simulate import simulate_sled, write_sled_run
+    from hdtsim.targets.truth import build_truth
 
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}")
     for name in ("hdt1b", "small"):

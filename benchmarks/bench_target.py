@@ -15,11 +15,11 @@ from pathlib import Path
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         os.environ["HDTSIM_CACHE"] = str(Path(tmp) / "cache")
-        from campaign.scenario import load_scenario
-        from core.rundir import RunDir
-        from targets.build import build_target_into_run
-        from targets.cad import build_parts
-        from targets.mesh import tessellate_within
+        from hdtsim.campaign.scenario import load_scenario
+        from hdtsim.core.rundir import RunDir
+        from hdtsim.targets.build import build_target_into_run
+        from hdtsim.targets.cad import build_parts
+        from hdtsim.targets.mesh import tessellate_within
 
         sc = load_scenario("hdt1b")
         print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}")

@@ -16,7 +16,7 @@ from typing import Optional
 import typer
 from typer.core import TyperGroup
 
-from core.config import ConfigError
+from hdtsim.core.config import ConfigError
 
 
 class _CampaignGroup(TyperGroup):
@@ -84,8 +84,8 @@ def run_cmd(file: Path = typer.Argument(..., help="Campaign file (YAML)."),
             prewarm: bool = typer.Option(True, "--prewarm/--no-prewarm",
                                          help="Build each distinct target once before dispatching the cases.")) -> None:
     """Run (or resume) every case of a campaign; writes DIR/results.parquet."""
-    from campaign.executor import CampaignLocked, run_campaign
-    from campaign.sweep import load_and_expand
+    from hdtsim.campaign.executor import CampaignLocked, run_campaign
+    from hdtsim.campaign.sweep import load_and_expand
 
     try:
         exp = load_and_expand(file)
@@ -113,7 +113,7 @@ def run_cmd(file: Path = typer.Argument(..., help="Campaign file (YAML)."),
 def report_cmd(dir: Path = typer.Argument(..., help="Campaign directory."),
                html: Optional[Path] = typer.Option(None, "--html", help="Output (default: DIR/report.html).")) -> None:
     """An HTML summary: every metric against every swept parameter (spread over repetitions)."""
-    from campaign.campaign_report import write_report
+    from hdtsim.campaign.campaign_report import write_report
 
     res = Path(dir) / "results.parquet"
     if not res.exists():
@@ -125,7 +125,7 @@ def report_cmd(dir: Path = typer.Argument(..., help="Campaign directory."),
 @campaign_app.command("results")
 def results_cmd(dir: Path = typer.Argument(..., help="Campaign directory.")) -> None:
     """Rebuild DIR/results.parquet from campaign.json and the case directories."""
-    from campaign.executor import rebuild_results
+    from hdtsim.campaign.executor import rebuild_results
 
     typer.echo(f"wrote {rebuild_results(dir)}")
 
@@ -139,7 +139,7 @@ def regress_cmd(dir: Path = typer.Argument(..., help="Campaign directory (or a r
                                           help="Pair cases by 'params' (swept values + seed) or 'id' (case id)."),
                 show: str = typer.Option("moved", "--show", help="Rows to print: 'moved', 'degraded' or 'all'.")) -> None:
     """Compare a campaign's metrics with a stored baseline case by case; exit 1 on a degradation."""
-    from campaign.regress import compare, format_table, load_tolerances, results_path, save_baseline_file
+    from hdtsim.campaign.regress import compare, format_table, load_tolerances, results_path, save_baseline_file
 
     try:
         current = results_path(dir)

@@ -32,7 +32,7 @@ from typing import Annotated, Any, Literal, Optional, Union
 import yaml
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from core.config import ConfigError, FieldError, StrictModel, format_validation_error
+from hdtsim.core.config import ConfigError, FieldError, StrictModel, format_validation_error
 
 DistName = Literal["uniform", "loguniform", "normal", "lognormal", "integers", "choice"]
 
@@ -138,7 +138,7 @@ class CampaignConfig(StrictModel):
     def _stages(cls, v: Optional[list[str]]) -> Optional[list[str]]:
         if v is None:
             return v
-        from campaign.runner import STAGES
+        from hdtsim.campaign.runner import STAGES
 
         known = [s.name for s in STAGES]
         for i, name in enumerate(v):

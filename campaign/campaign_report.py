@@ -13,9 +13,9 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from campaign.results import RESULTS, is_number, read_results
-from core.rundir import write_text_atomic
-from validation.html import HtmlReport
+from hdtsim.campaign.results import RESULTS, is_number, read_results
+from hdtsim.core.rundir import write_text_atomic
+from hdtsim.validation.html import HtmlReport
 
 MAX_SERIES = 6
 MAX_FIGURES = 120

@@ -10,10 +10,25 @@ from typing import List, Optional
 
 import typer
 
-from core.config import ConfigError
+from hdtsim.core.config import ConfigError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  context_settings={"help_option_names": ["-h", "--help"]},
                   help="hdtsim: synthetic targets and sensor truth for LIDAR hazard-detection sled tests.")
+
+
+def _version_callback(value: bool) -> None:
+    if value:
+        from hdtsim import __version__
+
+        typer.echo(f"hdtsim {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", "-V", callback=_version_callback, is_eager=True,
+                                       help="Print the version and exit.")) -> None:
+    """hdtsim: synthetic targets and sensor truth for LIDAR hazard-detection sled tests."""
 
 ScenarioArg = typer.Argument("hdt1b", help="A built-in scenario name (see `hdtsim scenarios`) or a YAML path.")
 SetOpt = typer.Option(None, "--set", help="Override a field: a.b.c=value (repeatable).")
@@ -26,7 +41,7 @@ def _fail(exc: Exception, code: int = 2) -> None:
 
 
 def load(scenario: str, overrides: Optional[List[str]], seed: Optional[int] = None):
-    from campaign.scenario import load_scenario
+    from hdtsim.campaign.scenario import load_scenario
 
     try:
         return load_scenario(scenario, overrides or [], seed=seed)
@@ -37,7 +52,7 @@ def load(scenario: str, overrides: Optional[List[str]], seed: Optional[int] = No
 @app.command()
 def scenarios() -> None:
     """List the built-in scenarios."""
-    from campaign.scenario import builtin_description, builtin_names
+    from hdtsim.campaign.scenario import builtin_description, builtin_names
 
     for name in builtin_names():
         typer.echo(f"{name:8s} {builtin_description(name)}")
@@ -52,7 +67,7 @@ def config(scenario: str = ScenarioArg, set_: Optional[List[str]] = SetOpt, seed
 @app.command()
 def schema() -> None:
     """Print the JSON Schema of a scenario file."""
-    from campaign.scenario import Scenario
+    from hdtsim.campaign.scenario import Scenario
 
     typer.echo(json.dumps(Scenario.model_json_schema(), indent=2))
 
@@ -62,8 +77,8 @@ def target(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out", h
            set_: Optional[List[str]] = SetOpt, seed: Optional[int] = SeedOpt,
            no_cache: bool = typer.Option(False, "--no-cache", help="Rebuild even if a cached build exists.")) -> None:
     """Build the target: truth/target.{step,ply,json} and sensors/survey.csv."""
-    from core.rundir import RunDir
-    from targets.build import build_target_into_run
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.targets.build import build_target_into_run
 
     sc = load(scenario, set_, seed)
     run = RunDir(out)
@@ -85,7 +100,7 @@ def run(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out", help
         set_: Optional[List[str]] = SetOpt, seed: Optional[int] = SeedOpt,
         quiet: bool = typer.Option(False, "--quiet", help="No progress output.")) -> None:
     """Run every stage of the chain on a scenario; manifest.json is written last."""
-    from campaign.runner import run_scenario
+    from hdtsim.campaign.runner import run_scenario
 
     sc = load(scenario, set_, seed)
     res = run_scenario(sc, out, progress=None if quiet else typer.echo)
@@ -104,9 +119,9 @@ def validate(run_dir: Path = typer.Argument(..., help="A run directory with prod
                                                     help="Scenario for the thresholds (default: the run's manifest)."),
              set_: Optional[List[str]] = SetOpt) -> None:
     """Grade a run's products against its exact truth: validation/metrics.json, report.html, figures/."""
-    from campaign.scenario import Scenario
-    from core.rundir import RunDir
-    from validation.stage import validate_and_report
+    from hdtsim.campaign.scenario import Scenario
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.validation.stage import validate_and_report
 
     run = RunDir(run_dir)
     if not run.is_complete():
@@ -114,8 +129,8 @@ def validate(run_dir: Path = typer.Argument(..., help="A run directory with prod
     if scenario is not None:
         sc = load(scenario, set_)
     else:
-        from campaign.scenario import apply_overrides
-        from core.config import format_validation_error
+        from hdtsim.campaign.scenario import apply_overrides
+        from hdtsim.core.config import format_validation_error
         from pydantic import ValidationError
 
         try:
@@ -140,10 +155,10 @@ def simulate(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out",
              no_cache: bool = typer.Option(False, "--no-cache", help="Rebuild the target even if cached.")) -> None:
     """Build the target and simulate the instrumented sled: truth/trajectory.parquet, truth/alignment.json,
     sensors/{imu,ldm,accel}.parquet, sensors/{timing,alignment}.json."""
-    from core.rundir import RunDir
-    from sled.simulate import simulate_sled, write_sled_run
-    from targets.build import build_target_into_run
-    from targets.truth import build_truth
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.sled.simulate import simulate_sled, write_sled_run
+    from hdtsim.targets.build import build_target_into_run
+    from hdtsim.targets.truth import build_truth
 
     sc = load(scenario, set_, seed)
     t0 = time.perf_counter()
@@ -180,15 +195,15 @@ def scan(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out", hel
          las: bool = typer.Option(False, "--las", help="Also write sensors/lidar.las (whole run, LIDAR frame).")) -> None:
     """Scan the target with the LIDAR from the exact sled trajectory: sensors/lidar.parquet,
     truth/lidar_truth.parquet (+ lidar_returns_truth, lidar_truth_parts)."""
-    from core.rundir import RunDir
-    from lidarsim.simulate import scan_into_run
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.lidarsim.simulate import scan_into_run
 
     sc = load(scenario, set_, seed)
     run = RunDir(out)
     t0 = time.perf_counter()
     lr, info = scan_into_run(sc, run, use_cache=not no_cache)
     if las:
-        from lidarsim.io import write_las
+        from hdtsim.lidarsim.io import write_las
 
         write_las(run.sensors / "lidar.las", lr.record.returns)
     run.write_manifest(config=sc.to_dict(), seed=sc.seed, stage="scan",
@@ -207,8 +222,8 @@ def digicam(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out", 
             no_cache: bool = typer.Option(False, "--no-cache", help="Rebuild the target even if cached.")) -> None:
     """Build the target, simulate the sled and render the digicam: sensors/digicam/ (frames, calibration
     views, frames.parquet) and truth/digicam_truth.parquet."""
-    from core.rundir import RunDir
-    from render.digicam_simulate import run_digicam
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.render.digicam_simulate import run_digicam
 
     sc = load(scenario, set_, seed)
     run = RunDir(out)
@@ -227,10 +242,10 @@ def digicam(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out", 
 def _pipeline_config(run_root: Path, scenario: Optional[str], overrides: Optional[List[str]]):
     """The pipeline section: from --scenario (with --set), else from RUN/manifest.json's resolved
     config (with --set pipeline.x=... applied), else the defaults."""
-    from campaign.scenario import apply_overrides
-    from core.config import format_validation_error
-    from core.rundir import RunDir
-    from pipeline.config import PipelineConfig
+    from hdtsim.campaign.scenario import apply_overrides
+    from hdtsim.core.config import format_validation_error
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.pipeline.config import PipelineConfig
     from pydantic import ValidationError
 
     if scenario is not None:
@@ -260,8 +275,8 @@ def process(run_dir: Path = typer.Argument(..., help="Run directory (its sensors
             quiet: bool = typer.Option(False, "--quiet", help="No progress output.")) -> None:
     """Run the detection chain on a run's recordings: products/traj_<name>.parquet, points_<name>.parquet,
     maps_<name>.npz, site_<name>.json, attitude_frames.parquet, calibration.json, process.json."""
-    from core.rundir import RunDir
-    from pipeline.process import process as run_process
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.pipeline.process import process as run_process
 
     if not (run_dir / "sensors").is_dir():
         _fail(FileNotFoundError(f"{run_dir}: no sensors/ directory"))
@@ -285,7 +300,7 @@ def process(run_dir: Path = typer.Argument(..., help="Run directory (its sensors
 
 
 # campaigns and regression (campaign/campaign_cli.py)
-from campaign.campaign_cli import campaign_app, regress_cmd  # noqa: E402
+from hdtsim.campaign.campaign_cli import campaign_app, regress_cmd  # noqa: E402
 
 app.add_typer(campaign_app, name="campaign")
 app.command("regress")(regress_cmd)

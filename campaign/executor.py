@@ -30,9 +30,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
-from campaign.results import RESULTS, case_metrics, write_results
-from campaign.sweep import Case, Expansion
-from core.rundir import write_json_atomic
+from hdtsim.campaign.results import RESULTS, case_metrics, write_results
+from hdtsim.campaign.sweep import Case, Expansion
+from hdtsim.core.rundir import write_json_atomic
 
 BULKY = ("truth/*.ply", "truth/*.step", "sensors/digicam/**/*.png", "sensors/digicam/**/*.exr",
          "sensors/lidar*.parquet", "products/points_*.parquet", "**/*.las")
@@ -101,8 +101,8 @@ def run_case(task: dict[str, Any]) -> dict[str, Any]:
         shutil.rmtree(root)
     t0 = time.perf_counter()
     try:
-        from campaign.runner import run_scenario
-        from campaign.scenario import Scenario
+        from hdtsim.campaign.runner import run_scenario
+        from hdtsim.campaign.scenario import Scenario
 
         if _injected_fault(task):
             raise RuntimeError(f"injected failure ({FAULT_ENV})")
@@ -132,8 +132,8 @@ def run_case(task: dict[str, Any]) -> dict[str, Any]:
 
 def prewarm_target(target_config: dict[str, Any]) -> str:
     """Build a target into the content-hash cache (no-op when cached); returns its key."""
-    from targets.build import ensure_cached, target_key
-    from targets.config import TargetConfig
+    from hdtsim.targets.build import ensure_cached, target_key
+    from hdtsim.targets.config import TargetConfig
 
     cfg = TargetConfig.model_validate(target_config)
     ensure_cached(cfg)
@@ -309,7 +309,7 @@ def run_campaign(exp: Expansion, out: Path | str, workers: int | None = None, sc
             if prewarm and (stages is None or "target" in stages):
                 targets = {}
                 for t in todo:
-                    from core.config import content_hash
+                    from hdtsim.core.config import content_hash
 
                     targets.setdefault(content_hash(t["config"]["target"]), t["config"]["target"])
                 for _i, _key, exc in backend.map_unordered(prewarm_target, list(targets.values())):

@@ -30,8 +30,8 @@ from typing import Any, Literal, Optional
 import yaml
 from pydantic import Field, ValidationError
 
-from campaign.results import RESULTS, read_results
-from core.config import ConfigError, StrictModel, format_validation_error
+from hdtsim.campaign.results import RESULTS, read_results
+from hdtsim.core.config import ConfigError, StrictModel, format_validation_error
 
 Direction = Literal["auto", "lower", "higher", "both", "ignore"]
 
@@ -94,7 +94,7 @@ def results_path(p: Path | str) -> Path:
 def save_baseline_file(current: Path, baseline: Path | str) -> Path:
     baseline = Path(baseline)
     baseline.parent.mkdir(parents=True, exist_ok=True)
-    from core.rundir import copy_atomic
+    from hdtsim.core.rundir import copy_atomic
 
     return copy_atomic(current, baseline)
 

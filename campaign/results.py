@@ -19,7 +19,7 @@ from typing import Any, Iterable, Mapping
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from core.rundir import atomic_path
+from hdtsim.core.rundir import atomic_path
 
 FIXED = ("case_id", "index", "point", "rep", "seed", "status", "error", "traceback", "elapsed_s")
 RESULTS = "results.parquet"

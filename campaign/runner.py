@@ -12,11 +12,11 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from core.rundir import RunDir
+from hdtsim.core.rundir import RunDir
 
 
 def _stage_target(scenario, run: RunDir, ctx: dict) -> dict[str, Any]:
-    from targets.build import build_target_into_run
+    from hdtsim.targets.build import build_target_into_run
 
     res = build_target_into_run(scenario.target, run, scenario.seed)
     ctx["target"] = res
@@ -24,7 +24,7 @@ def _stage_target(scenario, run: RunDir, ctx: dict) -> dict[str, Any]:
 
 
 def _stage_simulate(scenario, run: RunDir, ctx: dict) -> dict[str, Any]:
-    from sled.simulate import simulate_sled, write_sled_run
+    from hdtsim.sled.simulate import simulate_sled, write_sled_run
 
     res = simulate_sled(scenario.sled, scenario.instruments, ctx["target"].truth, scenario.seed)
     write_sled_run(run, res, scenario.sled)
@@ -33,7 +33,7 @@ def _stage_simulate(scenario, run: RunDir, ctx: dict) -> dict[str, Any]:
 
 
 def _stage_scan(scenario, run: RunDir, ctx: dict) -> dict[str, Any]:
-    from lidarsim.simulate import scan_into_run
+    from hdtsim.lidarsim.simulate import scan_into_run
 
     lr, info = scan_into_run(scenario, run, target=ctx.get("target"), sled_run=ctx.get("sled"))
     ctx["lidar"] = lr
@@ -41,7 +41,7 @@ def _stage_scan(scenario, run: RunDir, ctx: dict) -> dict[str, Any]:
 
 
 def _stage_digicam(scenario, run: RunDir, ctx: dict) -> dict[str, Any]:
-    from render.digicam_simulate import run_digicam
+    from hdtsim.render.digicam_simulate import run_digicam
 
     res = run_digicam(scenario, run, target=ctx.get("target"), sled_run=ctx.get("sled"))
     ctx["digicam"] = res
@@ -49,7 +49,7 @@ def _stage_digicam(scenario, run: RunDir, ctx: dict) -> dict[str, Any]:
 
 
 def _stage_process(scenario, run: RunDir, ctx: dict) -> dict[str, Any]:
-    from pipeline.process import process
+    from hdtsim.pipeline.process import process
 
     res = process(run, scenario.pipeline)
     ctx["process"] = res
@@ -57,7 +57,7 @@ def _stage_process(scenario, run: RunDir, ctx: dict) -> dict[str, Any]:
 
 
 def _stage_validate(scenario, run: RunDir, ctx: dict) -> dict[str, Any]:
-    from validation.stage import validate_and_report
+    from hdtsim.validation.stage import validate_and_report
 
     m = validate_and_report(run, scenario, timings_s=ctx.get("_timings_s"), extra=ctx.get("_extra"))
     return {"validation": {"metrics": "validation/metrics.json", "report": "validation/report.html",

@@ -13,13 +13,13 @@ from typing import Annotated, Any, Iterable
 import yaml
 from pydantic import Field, ValidationError
 
-from core.config import ConfigError, StrictModel, content_hash, format_validation_error
-from lidarsim.config import LidarConfig
-from pipeline.config import PipelineConfig
-from render.config import DigicamConfig
-from sled.config import InstrumentsConfig, SledConfig
-from targets.config import TargetConfig
-from validation.config import ValidationConfig
+from hdtsim.core.config import ConfigError, StrictModel, content_hash, format_validation_error
+from hdtsim.lidarsim.config import LidarConfig
+from hdtsim.pipeline.config import PipelineConfig
+from hdtsim.render.config import DigicamConfig
+from hdtsim.sled.config import InstrumentsConfig, SledConfig
+from hdtsim.targets.config import TargetConfig
+from hdtsim.validation.config import ValidationConfig
 
 
 class Scenario(StrictModel):
@@ -45,7 +45,7 @@ class Scenario(StrictModel):
 
 
 def builtin_names() -> list[str]:
-    folder = resources.files("campaign") / "scenarios"
+    folder = resources.files("hdtsim.campaign") / "scenarios"
     return sorted(p.name.removesuffix(".yaml") for p in folder.iterdir() if p.name.endswith(".yaml"))
 
 
@@ -54,7 +54,7 @@ def builtin_description(name: str) -> str:
 
 
 def _read_builtin(name: str) -> dict[str, Any]:
-    text = (resources.files("campaign") / "scenarios" / f"{name}.yaml").read_text()
+    text = (resources.files("hdtsim.campaign") / "scenarios" / f"{name}.yaml").read_text()
     return yaml.safe_load(text) or {}
 
 

@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
-from campaign.campaign_config import Axis, CampaignConfig, RandomAxis
-from campaign.scenario import Scenario, apply_overrides, builtin_names, load_raw
-from core.config import ConfigError, content_hash, format_validation_error
-from core.seeds import derive_seed, stream
+from hdtsim.campaign.campaign_config import Axis, CampaignConfig, RandomAxis
+from hdtsim.campaign.scenario import Scenario, apply_overrides, builtin_names, load_raw
+from hdtsim.core.config import ConfigError, content_hash, format_validation_error
+from hdtsim.core.seeds import derive_seed, stream
 
 CASE_ID_LEN = 16
 
@@ -227,7 +227,7 @@ def expand(campaign: CampaignConfig, root: Path | None = None, source: str = "")
 
 
 def load_and_expand(path: str | Path) -> Expansion:
-    from campaign.campaign_config import load_campaign
+    from hdtsim.campaign.campaign_config import load_campaign
 
     cfg, root = load_campaign(path)
     return expand(cfg, root, source=str(path))

@@ -9,7 +9,7 @@ truth/digicam_truth.parquet     DIGICAM_TRUTH: per frame and light, the exact ti
 """
 from __future__ import annotations
 
-from core.schemas import Column, TableSchema
+from hdtsim.core.schemas import Column, TableSchema
 
 DIGICAM_DIR = "digicam"
 FRAME_NAME = "{:06d}.png"

@@ -6,7 +6,7 @@ point in L is range * (sin az cos el, sin el, cos az cos el) with the ENCODER an
 """
 from __future__ import annotations
 
-from core.schemas import Column, TableSchema
+from hdtsim.core.schemas import Column, TableSchema
 
 LIDAR_FILE = "sensors/lidar.parquet"
 LIDAR_TRUTH_FILE = "truth/lidar_truth.parquet"

@@ -13,7 +13,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from core.rundir import atomic_path
+from hdtsim.core.rundir import atomic_path
 
 
 @dataclass(frozen=True)

@@ -21,9 +21,9 @@ from typing import Any, Mapping
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.frames import Pose
-from core.rundir import write_json_atomic
-from core.schemas import Column, TableSchema
+from hdtsim.core.frames import Pose
+from hdtsim.core.rundir import write_json_atomic
+from hdtsim.core.schemas import Column, TableSchema
 
 ALIGNMENT_FORMAT = "hdtsim.alignment/1"
 TIMING_FORMAT = "hdtsim.timing/1"

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from core.rundir import write_text_atomic
+from hdtsim.core.rundir import write_text_atomic
 
 SURVEY_FILE = "sensors/survey.csv"
 SURVEY_COLUMNS = ("kind", "id", "x_m", "y_m", "z_m", "radius_m", "sigma_m")

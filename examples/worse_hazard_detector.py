@@ -7,7 +7,7 @@ and examples/ on PYTHONPATH (see examples/campaign_regress_worse.yaml).
 """
 from __future__ import annotations
 
-from pipeline.hazards import detect_hazards
+from hdtsim.pipeline.hazards import detect_hazards
 
 
 def lenient_hazards(points_mrf, frame, extent, cfg, factor: float = 3.0, **_ignored):

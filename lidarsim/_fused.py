@@ -21,7 +21,7 @@ import math
 import numba
 import numpy as np
 
-from lidarsim._kernels import (assign_segment, close_segment, plan_pulse, power_extent_one, pulse_parts,
+from hdtsim.lidarsim._kernels import (assign_segment, close_segment, plan_pulse, power_extent_one, pulse_parts,
                                pulse_parts_arrays, refine_one, sample_subray, segment_peaks)
 
 # ------------------------------------------------------------------------------ counter-based normals

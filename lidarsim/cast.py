@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from render.scene import SceneBundle
-from render.variant import mitsuba
-from targets.meshdata import TriMesh
+from hdtsim.render.scene import SceneBundle
+from hdtsim.render.variant import mitsuba
+from hdtsim.targets.meshdata import TriMesh
 
 
 def mi_dr():
@@ -155,7 +155,7 @@ class SceneGeometry:
         re-solved in float64 against the primitive it hit."""
         import time
 
-        from lidarsim._kernels import refine_hits
+        from hdtsim.lidarsim._kernels import refine_hits
 
         o = np.ascontiguousarray(origins_mrf, dtype=float)
         d = np.ascontiguousarray(dirs_mrf, dtype=float)

@@ -11,7 +11,7 @@ from typing import Annotated, Literal, Optional
 
 from pydantic import Field, model_validator
 
-from core.config import FieldError, StrictModel
+from hdtsim.core.config import FieldError, StrictModel
 
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -65,7 +65,7 @@ class BeamConfig(StrictModel):
 
     @model_validator(mode="after")
     def _check(self) -> "BeamConfig":
-        from lidarsim.beam import ring_count
+        from hdtsim.lidarsim.beam import ring_count
 
         if ring_count(self.n_subrays) is None:
             raise FieldError("n_subrays", f"{self.n_subrays} is not a hexagonal ring count 1 + 3K(K+1) "

@@ -6,12 +6,12 @@ from typing import Callable
 
 import numpy as np
 
-from core.frames import Pose
-from core.lidar_schema import (LIDAR_FILE, LIDAR_PARTS_TRUTH_FILE, LIDAR_RETURNS_TRUTH_FILE, LIDAR_SCHEMA,
+from hdtsim.core.frames import Pose
+from hdtsim.core.lidar_schema import (LIDAR_FILE, LIDAR_PARTS_TRUTH_FILE, LIDAR_RETURNS_TRUTH_FILE, LIDAR_SCHEMA,
                                LIDAR_TRUTH_FILE, LIDAR_TRUTH_SCHEMA, LIDAR_PARTS_TRUTH_SCHEMA,
                                LIDAR_RETURNS_TRUTH_SCHEMA)
-from core.rundir import RunDir, atomic_path
-from core.schemas import read_table, write_table
+from hdtsim.core.rundir import RunDir, atomic_path
+from hdtsim.core.schemas import read_table, write_table
 
 
 def _empty(schema) -> dict[str, np.ndarray]:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lidarsim.config import ScanConfig
+from hdtsim.lidarsim.config import ScanConfig
 
 
 @dataclass(frozen=True)

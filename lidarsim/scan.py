@@ -12,14 +12,14 @@ from typing import Callable
 
 import numpy as np
 
-from core.frames import Pose
-from core.seeds import stream
-from lidarsim._kernels import compact_parts
-from lidarsim.beam import BeamLayout, beam_layout, direction_l
-from lidarsim.cast import SceneGeometry
-from lidarsim.config import LidarConfig
-from lidarsim.pattern import ScanPulses
-from lidarsim.waveform import MAX_EXTENT_M, PAD_SIGMAS, Echoes, range_sigma_m, select_returns
+from hdtsim.core.frames import Pose
+from hdtsim.core.seeds import stream
+from hdtsim.lidarsim._kernels import compact_parts
+from hdtsim.lidarsim.beam import BeamLayout, beam_layout, direction_l
+from hdtsim.lidarsim.cast import SceneGeometry
+from hdtsim.lidarsim.config import LidarConfig
+from hdtsim.lidarsim.pattern import ScanPulses
+from hdtsim.lidarsim.waveform import MAX_EXTENT_M, PAD_SIGMAS, Echoes, range_sigma_m, select_returns
 
 PoseFn = Callable[[np.ndarray], Pose]  # t (P,) -> Pose with rotation R_mrf_lidar (P) and t_mrf_lidar (P, 3)
 
@@ -77,8 +77,8 @@ def chain_constants(cfg: LidarConfig, geometry: SceneGeometry, layout: BeamLayou
     detection arguments), placed around the per-batch ones as pulse_chain(rows, org, B, A, E, t32,
     shape, prim, *scene, pulse_id, *detection, cap_e). The constants are those of
     waveform.build_waveforms(skip_undetectable=True) and waveform.detect."""
-    from lidarsim._kernels import edge_lattice
-    from lidarsim.waveform import (BOX_AS_GAUSSIAN, PROMINENCE_FRACTION, TIMING_CODE, bin_m, peak_windows_bins,
+    from hdtsim.lidarsim._kernels import edge_lattice
+    from hdtsim.lidarsim.waveform import (BOX_AS_GAUSSIAN, PROMINENCE_FRACTION, TIMING_CODE, bin_m, peak_windows_bins,
                                    sampling_floors_w)
 
     wcfg = cfg.waveform
@@ -113,8 +113,8 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
     kernel), then lidarsim._fused.pulse_chain: per pulse the float64 refinement, lidar equation,
     waveform with counter-based receiver noise, detection and truth; numpy only selects the returns
     and assembles the tables."""
-    from lidarsim._fused import pulse_chain
-    from lidarsim._kernels import beam_axes_mrf
+    from hdtsim.lidarsim._fused import pulse_chain
+    from hdtsim.lidarsim._kernels import beam_axes_mrf
 
     layout = beam_layout(cfg.beam.divergence_mrad * 1e-3, cfg.beam.n_subrays, cfg.beam.truncation)
     N = layout.n

@@ -12,12 +12,12 @@ from typing import Any
 
 import numpy as np
 
-from core.rundir import RunDir
-from lidarsim.cast import SceneGeometry
-from lidarsim.config import LidarConfig
-from lidarsim.io import write_lidar_record
-from lidarsim.pattern import frame_period_s, scan_pulses
-from lidarsim.scan import LidarRecord, PoseFn, scans_of_target, simulate_scan
+from hdtsim.core.rundir import RunDir
+from hdtsim.lidarsim.cast import SceneGeometry
+from hdtsim.lidarsim.config import LidarConfig
+from hdtsim.lidarsim.io import write_lidar_record
+from hdtsim.lidarsim.pattern import frame_period_s, scan_pulses
+from hdtsim.lidarsim.scan import LidarRecord, PoseFn, scans_of_target, simulate_scan
 
 
 @dataclass(frozen=True, eq=False)
@@ -43,8 +43,8 @@ def load_geometry(run: RunDir, hemisphere_mode: str = "analytic") -> SceneGeomet
     worker (a scene is read-only to the LIDAR)."""
     import hashlib
 
-    from render.scene import build_scene
-    from targets.io import read_ply, read_target_json
+    from hdtsim.render.scene import build_scene
+    from hdtsim.targets.io import read_ply, read_target_json
 
     json_bytes = (run.truth / "target.json").read_bytes()
     ply_bytes = (run.truth / "target.ply").read_bytes()
@@ -67,7 +67,7 @@ def lidar_pose_fn(traj, alignment) -> PoseFn:
     quaternion and matrix arithmetic instead of scipy Rotation products (same values to ~1e-16)."""
     from scipy.spatial.transform import Rotation
 
-    from core.frames import Pose
+    from hdtsim.core.frames import Pose
 
     T = alignment.get("lidar")
     qs = np.asarray(T.rotation.as_quat(), float).reshape(4)
@@ -89,7 +89,7 @@ def lidar_pose_fn(traj, alignment) -> PoseFn:
     spline = getattr(traj, "_rot", None)
     interp = getattr(spline, "interpolator", None)
     if interp is not None and getattr(spline, "times", None) is not None and np.shape(interp.c)[0] == 4:
-        from lidarsim._kernels import spline_pose
+        from hdtsim.lidarsim._kernels import spline_pose
 
         knots = np.ascontiguousarray(spline.times, dtype=float)
         coeff = np.ascontiguousarray(interp.c, dtype=float)  # (4, knots - 1, 3), highest power first
@@ -132,7 +132,7 @@ def scan_into_run(scenario, run: RunDir, use_cache: bool = True, target=None,
     """Build the target (cached), the exact sled trajectory, scan, write the tables; returns the run and
     the manifest's `lidar` entry. `target`/`sled_run`: what earlier stages of the run computed
     (sled.simulate.exact_motion). The caller writes the manifest last."""
-    from sled.simulate import exact_motion
+    from hdtsim.sled.simulate import exact_motion
 
     sc = scenario
     cfg: LidarConfig = sc.lidar

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lidarsim.config import RadiometryConfig, WaveformConfig
+from hdtsim.lidarsim.config import RadiometryConfig, WaveformConfig
 
 C_M_S = 299_792_458.0
 PROMINENCE_FRACTION = 0.1
@@ -117,7 +117,7 @@ def build_waveforms(range_m: np.ndarray, power_w: np.ndarray, cfg: WaveformConfi
     sub-ray with no temporaries. With skip_undetectable (the scan loop), a segment whose summed
     sub-ray peaks stay below `threshold - DROP_NOISE_SIGMAS noise` (exactly `threshold` without noise)
     cannot give a detection and is not sampled (nor given noise). Noise is not added here."""
-    from lidarsim._kernels import edge_lattice, plan_segments, sample_echoes
+    from hdtsim.lidarsim._kernels import edge_lattice, plan_segments, sample_echoes
 
     P, N = range_m.shape
     sig, bm = range_sigma_m(cfg), bin_m(cfg)
@@ -161,7 +161,7 @@ def detect(wf: Waveforms, cfg: WaveformConfig) -> Echoes:
     """Threshold, non-maximum suppression within +-FWHM/2 and prominence >= max(3 noise sigma, 10 %
     of the height) inside each segment (ripple on a smeared echo is not a second return), then the
     three-point Gaussian (log-parabola) interpolation of amplitude and the range by cfg.timing."""
-    from lidarsim._kernels import find_peaks
+    from hdtsim.lidarsim._kernels import find_peaks
 
     if len(wf.samples_w) == 0:
         z = np.zeros(0, np.int64)

@@ -19,8 +19,8 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from pipeline.config import AttitudeConfig
-from pipeline.plugins import register
+from hdtsim.pipeline.config import AttitudeConfig
+from hdtsim.pipeline.plugins import register
 
 
 @dataclass(frozen=True)

@@ -45,9 +45,9 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from core.frames import Pose
-from pipeline.attitude import CameraModel
-from pipeline.config import CalibrationConfig
+from hdtsim.core.frames import Pose
+from hdtsim.pipeline.attitude import CameraModel
+from hdtsim.pipeline.config import CalibrationConfig
 
 
 @dataclass(frozen=True)

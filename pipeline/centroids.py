@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from pipeline.config import CentroidConfig
-from pipeline.plugins import register
+from hdtsim.pipeline.config import CentroidConfig
+from hdtsim.pipeline.plugins import register
 
 
 @dataclass(frozen=True)

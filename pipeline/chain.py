@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.config import PipelineConfig
-from pipeline.hazards import HazardMaps, MapFrame
-from pipeline.plugins import call_stage
-from pipeline.site import SiteResult
+from hdtsim.pipeline.config import PipelineConfig
+from hdtsim.pipeline.hazards import HazardMaps, MapFrame
+from hdtsim.pipeline.plugins import call_stage
+from hdtsim.pipeline.site import SiteResult
 
 
 def map_extent(frame: MapFrame, survey_points_m: np.ndarray, margin_m: float) -> tuple[float, float, float, float]:

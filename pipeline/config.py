@@ -10,7 +10,7 @@ from typing import Annotated, Any, Literal, Optional
 
 from pydantic import Field, field_validator, model_validator
 
-from core.config import FieldError, StrictModel
+from hdtsim.core.config import FieldError, StrictModel
 
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -211,7 +211,7 @@ class PipelineConfig(StrictModel):
 
     @model_validator(mode="after")
     def _check(self) -> "PipelineConfig":
-        from pipeline.plugins import PluginError, check_spec
+        from hdtsim.pipeline.plugins import PluginError, check_spec
 
         for kind in ("centroids", "attitude", "navigation", "motion_correction", "hazards", "site"):
             try:

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from pipeline.config import DigicamReadConfig
+from hdtsim.pipeline.config import DigicamReadConfig
 
 
 @dataclass(frozen=True)

@@ -24,9 +24,9 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy import ndimage
 
-from core.geometry import fit_plane
-from pipeline.config import HazardConfig
-from pipeline.plugins import register
+from hdtsim.core.geometry import fit_plane
+from hdtsim.pipeline.config import HazardConfig
+from hdtsim.pipeline.plugins import register
 
 SAFE, UNSAFE, UNKNOWN = 0, 1, 2
 

@@ -23,17 +23,17 @@ from typing import Any, Iterator
 
 import cv2
 
-from core.digicam_schema import (BOARD_FORMAT, BOARD_JSON, CALIBRATION_DIR, DIGICAM_DIR, DIGICAM_FRAMES, VIEWS_FORMAT,
+from hdtsim.core.digicam_schema import (BOARD_FORMAT, BOARD_JSON, CALIBRATION_DIR, DIGICAM_DIR, DIGICAM_FRAMES, VIEWS_FORMAT,
                                  VIEWS_JSON)
-from core.frames import Pose
-from core.lidar_schema import LIDAR_FILE, LIDAR_SCHEMA
-from core.rundir import RunDir, write_bytes_atomic, write_json_atomic
-from core.schemas import Column, TableSchema, read_table, read_table_metadata, write_table
-from core.survey import SURVEY_FILE, Survey, read_survey_csv
-from core.sensors import IMU_SCHEMA, LDM_SCHEMA, AlignmentRecord, SledSurvey, read_alignment, read_sled_survey, read_timing
-from pipeline.hazards import HazardMaps
-from pipeline.site import SiteResult
-from pipeline.trajectory import EstimatedTrajectory
+from hdtsim.core.frames import Pose
+from hdtsim.core.lidar_schema import LIDAR_FILE, LIDAR_SCHEMA
+from hdtsim.core.rundir import RunDir, write_bytes_atomic, write_json_atomic
+from hdtsim.core.schemas import Column, TableSchema, read_table, read_table_metadata, write_table
+from hdtsim.core.survey import SURVEY_FILE, Survey, read_survey_csv
+from hdtsim.core.sensors import IMU_SCHEMA, LDM_SCHEMA, AlignmentRecord, SledSurvey, read_alignment, read_sled_survey, read_timing
+from hdtsim.pipeline.hazards import HazardMaps
+from hdtsim.pipeline.site import SiteResult
+from hdtsim.pipeline.trajectory import EstimatedTrajectory
 
 PRODUCT_TRAJECTORY = TableSchema(
     "product_trajectory",

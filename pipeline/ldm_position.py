@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.frames import MRF_UP
+from hdtsim.core.frames import MRF_UP
 
 
 @dataclass(frozen=True)

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.frames import Pose
-from pipeline.config import MotionCorrectionConfig
-from pipeline.plugins import register
-from pipeline.trajectory import EstimatedTrajectory
+from hdtsim.core.frames import Pose
+from hdtsim.pipeline.config import MotionCorrectionConfig
+from hdtsim.pipeline.plugins import register
+from hdtsim.pipeline.trajectory import EstimatedTrajectory
 
 
 @register("motion_correction", "paper")

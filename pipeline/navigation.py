@@ -20,10 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.frames import Pose
-from pipeline.config import NavigationConfig
-from pipeline.plugins import register
-from pipeline.strapdown import EARTH_RATE_RAD_S, integrate
+from hdtsim.core.frames import Pose
+from hdtsim.pipeline.config import NavigationConfig
+from hdtsim.pipeline.plugins import register
+from hdtsim.pipeline.strapdown import EARTH_RATE_RAD_S, integrate
 
 DEG_PER_H = np.pi / 180.0 / 3600.0
 UG = 9.80665e-6

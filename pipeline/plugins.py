@@ -35,7 +35,7 @@ def register(kind: str, name: str) -> Callable[[Callable[..., Any]], Callable[..
 
 def _load_defaults() -> None:
     # importing the default modules registers their implementations
-    from pipeline import attitude, centroids, hazards, motion_correction, navigation, site  # noqa: F401
+    from hdtsim.pipeline import attitude, centroids, hazards, motion_correction, navigation, site  # noqa: F401
 
 
 def is_import_path(spec: str) -> bool:

@@ -27,18 +27,18 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.frames import Pose
-from core.rundir import RunDir
-from pipeline import io as pio
-from pipeline.calibration import Calibration, calibrate
-from pipeline.chain import hazards_and_site, map_extent
-from pipeline.config import PipelineConfig
-from pipeline.digicam import (Blob, camera_positions, detect_led, drop_led_centroids, frame_times,
+from hdtsim.core.frames import Pose
+from hdtsim.core.rundir import RunDir
+from hdtsim.pipeline import io as pio
+from hdtsim.pipeline.calibration import Calibration, calibrate
+from hdtsim.pipeline.chain import hazards_and_site, map_extent
+from hdtsim.pipeline.config import PipelineConfig
+from hdtsim.pipeline.digicam import (Blob, camera_positions, detect_led, drop_led_centroids, frame_times,
                               interpolate_fixes, led_blob)
-from pipeline.hazards import MapFrame
-from pipeline.ldm_position import LdmFix, intersect_range_curve, retro_curve, track_attitude_at_arc
-from pipeline.plugins import call_stage
-from pipeline.trajectory import EstimatedTrajectory, combine
+from hdtsim.pipeline.hazards import MapFrame
+from hdtsim.pipeline.ldm_position import LdmFix, intersect_range_curve, retro_curve, track_attitude_at_arc
+from hdtsim.pipeline.plugins import call_stage
+from hdtsim.pipeline.trajectory import EstimatedTrajectory, combine
 
 
 @dataclass

@@ -10,9 +10,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import ndimage
 
-from pipeline.config import SiteConfig
-from pipeline.hazards import SAFE, HazardMaps
-from pipeline.plugins import register
+from hdtsim.pipeline.config import SiteConfig
+from hdtsim.pipeline.hazards import SAFE, HazardMaps
+from hdtsim.pipeline.plugins import register
 
 
 @dataclass(frozen=True)

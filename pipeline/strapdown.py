@@ -19,7 +19,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from core.geodesy import EARTH_RATE_RAD_S, ecef_to_geodetic_xyz, normal_gravity  # noqa: F401  (shared with sled/)
+from hdtsim.core.geodesy import EARTH_RATE_RAD_S, ecef_to_geodetic_xyz, normal_gravity  # noqa: F401  (shared with sled/)
 
 
 @numba.njit(cache=True)

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline, interp1d
 from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 
-from core.frames import Pose
+from hdtsim.core.frames import Pose
 
 
 @dataclass(frozen=True)

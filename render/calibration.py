@@ -21,11 +21,11 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.digicam_schema import VIEWS_FORMAT
-from core.frames import Pose
-from render import exposure as ex
-from render.camera_model import CameraModel, RayGrid
-from render.variant import mitsuba
+from hdtsim.core.digicam_schema import VIEWS_FORMAT
+from hdtsim.core.frames import Pose
+from hdtsim.render import exposure as ex
+from hdtsim.render.camera_model import CameraModel, RayGrid
+from hdtsim.render.variant import mitsuba
 
 
 @dataclass(frozen=True)

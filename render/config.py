@@ -10,7 +10,7 @@ from typing import Annotated, Optional
 
 from pydantic import Field, model_validator
 
-from core.config import FieldError, StrictModel
+from hdtsim.core.config import FieldError, StrictModel
 
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]

@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from render.camera_model import CameraModel, RayGrid
-from render.variant import mitsuba
+from hdtsim.render.camera_model import CameraModel, RayGrid
+from hdtsim.render.variant import mitsuba
 
 
 @dataclass(frozen=True)
@@ -437,7 +437,7 @@ def light_table(truth, target_cfg=None) -> LightTable:
     if target_cfg is not None and len(target_cfg.lights) == n:
         rad = np.array([lt.radiance_w_per_m2_sr for lt in target_cfg.lights], float)
     else:
-        from targets.config import LightConfig
+        from hdtsim.targets.config import LightConfig
 
         rad = np.full(n, LightConfig.model_fields["radiance_w_per_m2_sr"].default, float)
     return LightTable(tuple(truth.light_ids), np.asarray(truth.light_position_mrf_m, float),

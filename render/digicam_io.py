@@ -8,10 +8,10 @@ from typing import Any, Mapping
 import cv2
 import numpy as np
 
-from core.digicam_schema import (BOARD_FORMAT, BOARD_JSON, CALIBRATION_DIR, DIGICAM_DIR, DIGICAM_FRAMES,
+from hdtsim.core.digicam_schema import (BOARD_FORMAT, BOARD_JSON, CALIBRATION_DIR, DIGICAM_DIR, DIGICAM_FRAMES,
                                  DIGICAM_TRUTH, FRAME_NAME)
-from core.rundir import RunDir, atomic_path, write_bytes_atomic, write_json_atomic
-from core.schemas import read_table, write_table
+from hdtsim.core.rundir import RunDir, atomic_path, write_bytes_atomic, write_json_atomic
+from hdtsim.core.schemas import read_table, write_table
 
 
 PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 3, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE,

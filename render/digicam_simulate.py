@@ -10,15 +10,15 @@ from typing import Any, Callable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.digicam_schema import FRAME_NAME
-from core.rundir import RunDir
-from core.seeds import seed_sequence, stream
-from render import digicam_io as dio
-from render import exposure as ex
-from render.calibration import board_geometry, render_calibration_images, survey_board_poses, views_document
-from render.camera_model import CameraModel
-from render.digicam import DigicamRenderer, LightTable, light_table
-from render.scene import build_scene
+from hdtsim.core.digicam_schema import FRAME_NAME
+from hdtsim.core.rundir import RunDir
+from hdtsim.core.seeds import seed_sequence, stream
+from hdtsim.render import digicam_io as dio
+from hdtsim.render import exposure as ex
+from hdtsim.render.calibration import board_geometry, render_calibration_images, survey_board_poses, views_document
+from hdtsim.render.camera_model import CameraModel
+from hdtsim.render.digicam import DigicamRenderer, LightTable, light_table
+from hdtsim.render.scene import build_scene
 
 PoseFn = Callable[[np.ndarray], tuple[Rotation, np.ndarray]]  # t (N,) -> R_mrf_cam[N], t_mrf_cam (N, 3)
 
@@ -163,8 +163,8 @@ def simulate_digicam(run: RunDir, dcfg, target_truth, target_doc: dict, mesh, po
         dio.write_calibration(run, images, board)
         _write_calibration_truth(run, views, T_bench_cam)
         if T_bench_cam is not None:
-            from core.digicam_schema import CALIBRATION_DIR, VIEWS_JSON
-            from core.rundir import write_json_atomic
+            from hdtsim.core.digicam_schema import CALIBRATION_DIR, VIEWS_JSON
+            from hdtsim.core.rundir import write_json_atomic
 
             measured = survey_board_poses(views, T_bench_cam, dcfg.calibration,
                                           stream(seed, "digicam.calibration_survey"))
@@ -180,8 +180,8 @@ def simulate_digicam(run: RunDir, dcfg, target_truth, target_doc: dict, mesh, po
 
 
 def _write_calibration_truth(run: RunDir, views, T_bench_cam=None) -> None:
-    from core.rundir import write_json_atomic
-    from render.calibration import exact_board_poses
+    from hdtsim.core.rundir import write_json_atomic
+    from hdtsim.render.calibration import exact_board_poses
 
     doc = {"frame": "R_cam_board, t_cam_board_m: p_cam = R p_board + t (quaternion qx qy qz qw); "
                     "q_bench_board, t_bench_board_m: the exact board pose in the bench frame",
@@ -197,7 +197,7 @@ def _write_calibration_truth(run: RunDir, views, T_bench_cam=None) -> None:
 
 def sled_pose_fn(traj, alignment) -> PoseFn:
     """Camera poses from the sled: R_mrf_cam = R_mrf_bench R_bench_cam (sled.alignment.sensor_pose)."""
-    from sled.alignment import sensor_pose
+    from hdtsim.sled.alignment import sensor_pose
 
     def poses(t):
         p = sensor_pose(traj, alignment, "digicam", np.atleast_1d(np.asarray(t, float)))
@@ -222,8 +222,8 @@ def run_digicam(scenario, run: RunDir, use_cache: bool = True, target=None, sled
     alignment (sled.simulate.exact_motion: reused from earlier stages of the run when given, else
     built with the same seed streams as sled.simulate, so the poses are those of `hdtsim simulate`),
     then the digicam. The manifest is the caller's."""
-    from sled.simulate import exact_motion
-    from targets.io import read_ply
+    from hdtsim.sled.simulate import exact_motion
+    from hdtsim.targets.io import read_ply
 
     tres, traj, alignment, t_target, t_sled = exact_motion(scenario, run, use_cache, target, sled_run)
     mesh = read_ply(run.truth / "target.ply")

@@ -16,8 +16,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from render.variant import mitsuba
-from targets.meshdata import TriMesh
+from hdtsim.render.variant import mitsuba
+from hdtsim.targets.meshdata import TriMesh
 
 GROUND_REFLECTANCE_1064 = 0.25  # dry desert playa at 1 um (China Lake), ~0.2-0.3
 GROUND_ALBEDO_RGB = (0.25, 0.22, 0.18)

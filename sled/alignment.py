@@ -18,7 +18,7 @@ from typing import Mapping
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.frames import Pose
+from hdtsim.core.frames import Pose
 
 CAMERA_FLIP = Rotation.from_matrix(np.diag([-1.0, -1.0, 1.0]))
 FIXED_SENSORS = ("lidar", "digicam", "imu", "retro")

@@ -15,9 +15,9 @@ from datetime import datetime, timezone
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.frames import Pose
+from hdtsim.core.frames import Pose
 
-from core.geodesy import (EARTH_RATE_RAD_S, GAMMA_E_M_S2, GAMMA_P_M_S2, GRAVITY_M, SOMIGLIANA_K,  # noqa: F401
+from hdtsim.core.geodesy import (EARTH_RATE_RAD_S, GAMMA_E_M_S2, GAMMA_P_M_S2, GRAVITY_M, SOMIGLIANA_K,  # noqa: F401
                           WGS84_A_M, WGS84_B_M, WGS84_E2, WGS84_F, WGS84_GM_M3_S2, ecef_to_geodetic_xyz,
                           normal_gravity)
 

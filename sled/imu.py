@@ -25,9 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-from core.frames import Pose
-from sled.alignment import sensor_kinematics
-from sled.earth import Site
+from hdtsim.core.frames import Pose
+from hdtsim.sled.alignment import sensor_kinematics
+from hdtsim.sled.earth import Site
 
 DEG_PER_H = np.pi / 180.0 / 3600.0  # rad/s
 DEG_PER_SQRT_H = np.pi / 180.0 / 60.0  # rad/sqrt(s)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from core.sensors import AlignmentRecord, read_alignment, write_alignment
-from sled.alignment import BenchAlignment
-from sled.earth import EARTH_RATE_RAD_S, Site
+from hdtsim.core.sensors import AlignmentRecord, read_alignment, write_alignment
+from hdtsim.sled.alignment import BenchAlignment
+from hdtsim.sled.earth import EARTH_RATE_RAD_S, Site
 
 
 def alignment_record(alignment: BenchAlignment, site: Site, kind: str) -> AlignmentRecord:

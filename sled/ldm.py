@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sled.alignment import BenchAlignment, sensor_pose
+from hdtsim.sled.alignment import BenchAlignment, sensor_pose
 
 
 def exact_ranges(traj, alignment: BenchAlignment, range_centre_mrf_m, t) -> tuple[np.ndarray, np.ndarray]:

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from sled.alignment import BenchAlignment, sensor_kinematics
-from sled.earth import Site
+from hdtsim.sled.alignment import BenchAlignment, sensor_kinematics
+from hdtsim.sled.earth import Site
 
 MICRO_G = 9.80665e-6
 

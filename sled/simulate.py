@@ -13,18 +13,18 @@ from typing import Any
 
 import numpy as np
 
-from core.rundir import RunDir, write_json_atomic
-from core.schemas import write_table
-from core.seeds import stream
-from core.sensors import IMU_SCHEMA, LDM_SCHEMA, TIMING_FORMAT, TRAJECTORY_SCHEMA, SledSurvey, accel_schema, write_sled_survey
-from sled.alignment import BenchAlignment, exact_alignment, measured_alignment
-from sled.earth import Site
-from sled.imu import simulate_imu
-from sled.io import write_bench_alignment
-from sled.ldm import simulate_ldm
-from sled.qflex import simulate_qflex
-from sled.survey import survey_sled
-from sled.trajectory import Trajectory, build_trajectory
+from hdtsim.core.rundir import RunDir, write_json_atomic
+from hdtsim.core.schemas import write_table
+from hdtsim.core.seeds import stream
+from hdtsim.core.sensors import IMU_SCHEMA, LDM_SCHEMA, TIMING_FORMAT, TRAJECTORY_SCHEMA, SledSurvey, accel_schema, write_sled_survey
+from hdtsim.sled.alignment import BenchAlignment, exact_alignment, measured_alignment
+from hdtsim.sled.earth import Site
+from hdtsim.sled.imu import simulate_imu
+from hdtsim.sled.io import write_bench_alignment
+from hdtsim.sled.ldm import simulate_ldm
+from hdtsim.sled.qflex import simulate_qflex
+from hdtsim.sled.survey import survey_sled
+from hdtsim.sled.trajectory import Trajectory, build_trajectory
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,7 +71,7 @@ def exact_motion(scenario, run: RunDir, use_cache: bool = True, target=None, sle
     `sled_run`: a SledRun), else builds them: the target from its cache, the trajectory from the same
     seed stream as `simulate_sled`, so the poses are identical either way. Returns also the seconds
     spent on each."""
-    from targets.build import build_target_into_run
+    from hdtsim.targets.build import build_target_into_run
 
     t0 = time.perf_counter()
     tres = target if target is not None else build_target_into_run(scenario.target, run, scenario.seed,
@@ -116,7 +116,7 @@ def simulate_sled(sled_cfg, instruments_cfg, target_truth, seed: int) -> SledRun
     ev = traj.events
     led = ic.timing.led_time_s if ic.timing.led_time_s is not None else ev["window_start"] - 1.0
     if not traj.t_start_s <= led <= traj.t_end_s:
-        from core.config import ConfigError
+        from hdtsim.core.config import ConfigError
 
         raise ConfigError([("instruments.timing.led_time_s",
                             f"{led:.3f} s is outside the run [{traj.t_start_s:.3f}, {traj.t_end_s:.3f}] s")])

@@ -15,9 +15,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.config import ConfigError
-from core.frames import Pose
-from core.sensors import SledSurvey
+from hdtsim.core.config import ConfigError
+from hdtsim.core.frames import Pose
+from hdtsim.core.sensors import SledSurvey
 
 
 def survey_sled(traj, exact_alignment, track_markers_mrf_m: np.ndarray, cfg, rng: np.random.Generator) -> SledSurvey:

@@ -20,8 +20,8 @@ from scipy.interpolate import BSpline, CubicSpline, make_interp_spline
 from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation, RotationSpline
 
-from core.config import ConfigError
-from core.frames import Pose
+from hdtsim.core.config import ConfigError
+from hdtsim.core.frames import Pose
 
 _T_TOL = 1e-9
 

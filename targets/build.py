@@ -14,16 +14,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from core.config import content_hash
+from hdtsim.core.config import content_hash
 import json
 
-from core.rundir import RunDir, copy_atomic, write_json_atomic
-from core.seeds import stream
-from targets.config import TargetConfig
-from targets.io import (read_target_json, target_document, write_ply, write_step, write_survey_csv,
+from hdtsim.core.rundir import RunDir, copy_atomic, write_json_atomic
+from hdtsim.core.seeds import stream
+from hdtsim.targets.config import TargetConfig
+from hdtsim.targets.io import (read_target_json, target_document, write_ply, write_step, write_survey_csv,
                         write_target_json)
-from targets.survey import survey_target
-from targets.truth import TargetTruth, build_truth
+from hdtsim.targets.survey import survey_target
+from hdtsim.targets.truth import TargetTruth, build_truth
 
 BUILDER_VERSION = "2"  # 2: STEP header time pinned
 CACHED_FILES = ("target.json", "target.ply", "target.step")
@@ -52,8 +52,8 @@ class TargetBuildResult:
 
 def build_target_files(cfg: TargetConfig, out_dir: Path) -> dict[str, Any]:
     """Build CAD, mesh and analytic model; write the three truth files into out_dir."""
-    from targets.cad import build_parts
-    from targets.mesh import tessellate_within
+    from hdtsim.targets.cad import build_parts
+    from hdtsim.targets.mesh import tessellate_within
 
     t0 = time.perf_counter()
     parts = build_parts(cfg)

@@ -12,8 +12,8 @@ import numpy as np
 from OCP.BRepBuilderAPI import BRepBuilderAPI_Transform
 from OCP.gp import gp_Trsf
 
-from targets.config import TargetConfig, wall_rotation_matrix
-from targets.geometry import board_frame, hemisphere_centers_wall, resolve_hemispheres
+from hdtsim.targets.config import TargetConfig, wall_rotation_matrix
+from hdtsim.targets.geometry import board_frame, hemisphere_centers_wall, resolve_hemispheres
 
 PART_KINDS = ("van", "board", "hemisphere", "light", "pole", "rail", "monuments", "ldm_stand")
 

@@ -18,7 +18,7 @@ from typing import Annotated, Literal, Optional
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
-from core.config import FieldError, StrictModel
+from hdtsim.core.config import FieldError, StrictModel
 
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -203,7 +203,7 @@ class TargetConfig(StrictModel):
 
     @model_validator(mode="after")
     def _check_geometry(self) -> "TargetConfig":
-        from targets.geometry import check_target_config  # geometry does the arithmetic
+        from hdtsim.targets.geometry import check_target_config  # geometry does the arithmetic
 
         check_target_config(self)
         return self

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from core.config import FieldError
-from targets.config import (BoardConfig, HemisphereGenerator, RadiusDistribution, TargetConfig,
+from hdtsim.core.config import FieldError
+from hdtsim.targets.config import (BoardConfig, HemisphereGenerator, RadiusDistribution, TargetConfig,
                             wall_rotation_matrix)
 
 _EPS = 1e-9
@@ -279,7 +279,7 @@ def check_target_config(cfg: TargetConfig) -> None:
                              f"hemisphere {hid!r} (radius {R} m at {a:.3f}, {bb:.3f} m) runs {over:.3f} m off "
                              f"board {b.id!r} ({b.width_m} x {b.height_m} m)")
     if cfg.hemispheres:
-        from targets.geometry import resolve_hemispheres as _res  # local: explicit part only
+        from hdtsim.targets.geometry import resolve_hemispheres as _res  # local: explicit part only
 
         explicit = _res(cfg.model_copy(update={"generator": HemisphereGenerator(count=0)}))
         c, _ = hemisphere_centers_wall(cfg, explicit)

@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from core.survey import read_survey_csv, survey_csv_text, write_survey_csv  # noqa: F401
-from core.rundir import atomic_path, write_bytes_atomic, write_json_atomic, write_text_atomic
-from targets.meshdata import TriMesh
-from targets.truth import Plane, TargetTruth
+from hdtsim.core.survey import read_survey_csv, survey_csv_text, write_survey_csv  # noqa: F401
+from hdtsim.core.rundir import atomic_path, write_bytes_atomic, write_json_atomic, write_text_atomic
+from hdtsim.targets.meshdata import TriMesh
+from hdtsim.targets.truth import Plane, TargetTruth
 
 TARGET_JSON_VERSION = 1
 
@@ -146,7 +146,7 @@ def read_target_json(path: Path | str) -> tuple[TargetTruth, dict[str, Any]]:
 # ----------------------------------------------------------------------------------------- STEP
 def write_step(path: Path | str, parts) -> Path:
     """The CAD assembly as STEP (AP214), one named solid per part."""
-    from targets.cad import assembly
+    from hdtsim.targets.cad import assembly
 
     assy = assembly(parts)
     with atomic_path(path) as tmp:

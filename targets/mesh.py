@@ -21,8 +21,8 @@ from OCP.TopExp import TopExp_Explorer
 from OCP.TopLoc import TopLoc_Location
 from OCP.TopoDS import TopoDS
 
-from targets.cad import Part
-from targets.meshdata import TriMesh
+from hdtsim.targets.cad import Part
+from hdtsim.targets.meshdata import TriMesh
 
 
 @dataclass(frozen=True)

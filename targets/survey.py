@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from core.survey import SURVEY_COLUMNS, SURVEY_KINDS, Survey  # noqa: F401  (re-exported)
-from targets.config import SurveyConfig
-from targets.truth import TargetTruth
+from hdtsim.core.survey import SURVEY_COLUMNS, SURVEY_KINDS, Survey  # noqa: F401  (re-exported)
+from hdtsim.targets.config import SurveyConfig
+from hdtsim.targets.truth import TargetTruth
 
 
 def survey_target(truth: TargetTruth, cfg: SurveyConfig, rng: np.random.Generator) -> Survey:

@@ -13,9 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from core.geometry import Plane, fit_plane  # noqa: F401  (re-exported)
-from targets.config import TargetConfig, wall_rotation_matrix
-from targets.geometry import (board_corners_wall, hemisphere_centers_wall, resolve_hemispheres,
+from hdtsim.core.geometry import Plane, fit_plane  # noqa: F401  (re-exported)
+from hdtsim.targets.config import TargetConfig, wall_rotation_matrix
+from hdtsim.targets.geometry import (board_corners_wall, hemisphere_centers_wall, resolve_hemispheres,
                               wall_to_mrf)
 
 

@@ -25,7 +25,7 @@ def _isolated_cache(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def small_scenario():
-    from campaign.scenario import load_scenario
+    from hdtsim.campaign.scenario import load_scenario
 
     return load_scenario("small")
 
@@ -33,8 +33,8 @@ def small_scenario():
 @pytest.fixture(scope="session")
 def small_run(tmp_path_factory, small_scenario, _isolated_cache):
     """A run directory holding the built `small` target (truth/ and sensors/survey.csv)."""
-    from core.rundir import RunDir
-    from targets.build import build_target_into_run
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.targets.build import build_target_into_run
 
     run = RunDir(tmp_path_factory.mktemp("small_run"))
     res = build_target_into_run(small_scenario.target, run, small_scenario.seed)

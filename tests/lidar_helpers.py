@@ -11,7 +11,7 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
-from core.frames import Pose
+from hdtsim.core.frames import Pose
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -23,9 +23,9 @@ def raw_scenario(name: str) -> dict:
 def small_sections(lidar: dict | None = None, sled: dict | None = None, seed: int = 1):
     """Scenario-like namespace (target, sled, lidar, seed) for the small target, without loading the
     whole Scenario (the tests of lidarsim do not depend on the other sections)."""
-    from lidarsim.config import LidarConfig
-    from sled.config import SledConfig
-    from targets.config import TargetConfig
+    from hdtsim.lidarsim.config import LidarConfig
+    from hdtsim.sled.config import SledConfig
+    from hdtsim.targets.config import TargetConfig
 
     raw = raw_scenario("small")
     sled_raw = raw.get("sled") or {"profile": {"window_before_target_m": 250.0, "brake_start_after_target_m": 30.0,
@@ -39,8 +39,8 @@ def small_sections(lidar: dict | None = None, sled: dict | None = None, seed: in
 
 @functools.lru_cache(maxsize=1)
 def small_run_dir() -> Path:
-    from core.rundir import RunDir
-    from targets.build import build_target_into_run
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.targets.build import build_target_into_run
 
     root = Path(tempfile.mkdtemp(prefix="lidar_small_"))
     sc = small_sections()
@@ -50,15 +50,15 @@ def small_run_dir() -> Path:
 
 @functools.lru_cache(maxsize=2)
 def small_geometry(mode: str = "analytic"):
-    from core.rundir import RunDir
-    from lidarsim.simulate import load_geometry
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.lidarsim.simulate import load_geometry
 
     return load_geometry(RunDir(small_run_dir()), mode)
 
 
 @functools.lru_cache(maxsize=1)
 def small_truth():
-    from targets.io import read_target_json
+    from hdtsim.targets.io import read_target_json
 
     return read_target_json(small_run_dir() / "truth" / "target.json")
 
@@ -85,7 +85,7 @@ def aim(origin, target) -> tuple[float, float]:
 
 def exact_cfg(**updates):
     """An exact instrument: no divergence, one sub-ray, no noise."""
-    from lidarsim.config import LidarConfig
+    from hdtsim.lidarsim.config import LidarConfig
 
     base = {"noise": False, "beam": {"divergence_mrad": 0.0, "n_subrays": 1}}
     for k, v in updates.items():

@@ -6,11 +6,11 @@ from pathlib import Path
 import pytest
 import yaml
 
-from campaign.campaign_config import load_campaign
-from campaign.results import build_table, flatten
-from campaign.sweep import load_and_expand
-from core.config import ConfigError
-from core.seeds import derive_seed
+from hdtsim.campaign.campaign_config import load_campaign
+from hdtsim.campaign.results import build_table, flatten
+from hdtsim.campaign.sweep import load_and_expand
+from hdtsim.core.config import ConfigError
+from hdtsim.core.seeds import derive_seed
 
 ROOT = Path(__file__).parent.parent
 CAMPAIGN_EXAMPLES = sorted((ROOT / "examples").glob("campaign_*.yaml"))

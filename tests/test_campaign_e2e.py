@@ -10,12 +10,12 @@ pytestmark = pytest.mark.slow
 
 
 def test_campaign_through_validate(tmp_path):
-    from campaign.campaign_report import write_report
-    from campaign.executor import run_campaign
-    from campaign.regress import compare
-    from campaign.results import read_results, write_results
-    from campaign.runner import stage_names
-    from campaign.sweep import load_and_expand
+    from hdtsim.campaign.campaign_report import write_report
+    from hdtsim.campaign.executor import run_campaign
+    from hdtsim.campaign.regress import compare
+    from hdtsim.campaign.results import read_results, write_results
+    from hdtsim.campaign.runner import stage_names
+    from hdtsim.campaign.sweep import load_and_expand
 
     if "validate" not in stage_names():
         pytest.skip("the runner has no validate stage")

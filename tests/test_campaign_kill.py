@@ -12,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-from campaign.results import read_results
+from hdtsim.campaign.results import read_results
 
 ROOT = Path(__file__).parent.parent
 # six distinct targets, built by the cases themselves (--no-prewarm): a few seconds each
@@ -23,7 +23,7 @@ CAMPAIGN = {
 
 
 def _cmd(file: Path, out: Path) -> list[str]:
-    return [sys.executable, "-m", "campaign.cli", "campaign", str(file), "--out", str(out), "--workers", "2",
+    return [sys.executable, "-m", "hdtsim", "campaign", str(file), "--out", str(out), "--workers", "2",
             "--quiet", "--no-prewarm"]
 
 

@@ -7,9 +7,9 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from campaign.cli import app
-from campaign.regress import Tolerances, compare, format_table, load_tolerances
-from campaign.results import write_results
+from hdtsim.campaign.cli import app
+from hdtsim.campaign.regress import Tolerances, compare, format_table, load_tolerances
+from hdtsim.campaign.results import write_results
 
 PARAMS = ["target.hemispheres.0.radius_m"]
 
@@ -100,8 +100,8 @@ def test_cli_exit_codes(base, tmp_path):
 def test_regress_real_campaign_with_an_injected_failure(tmp_path, monkeypatch):
     """A real (target-only) campaign regressed against its own baseline passes; the same campaign with
     one case failing is caught."""
-    from campaign.executor import FAULT_ENV, run_campaign
-    from campaign.sweep import load_and_expand
+    from hdtsim.campaign.executor import FAULT_ENV, run_campaign
+    from hdtsim.campaign.sweep import load_and_expand
 
     f = tmp_path / "campaign_r.yaml"
     f.write_text(yaml.safe_dump({"base": "small", "seed": 2, "repetitions": 2, "stages": ["target"],

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from campaign.executor import FAULT_ENV, run_campaign
-from campaign.results import read_results
-from campaign.sweep import load_and_expand
+from hdtsim.campaign.executor import FAULT_ENV, run_campaign
+from hdtsim.campaign.results import read_results
+from hdtsim.campaign.sweep import load_and_expand
 
 CAMPAIGN = {
     "name": "t2x2", "description": "2 axes x 2 seeds", "base": "small", "seed": 5, "repetitions": 2,
@@ -135,7 +135,7 @@ def test_keep_metrics_prunes_bulky_files(campaign_file, tmp_path):
 
 
 def test_report_html(local_run, tmp_path):
-    from campaign.campaign_report import write_report
+    from hdtsim.campaign.campaign_report import write_report
 
     out, _, _ = local_run
     path = write_report(out, tmp_path / "report.html")
@@ -154,7 +154,7 @@ def test_report_html(local_run, tmp_path):
 def test_cli(local_run, campaign_file, tmp_path):
     from typer.testing import CliRunner
 
-    from campaign.cli import app
+    from hdtsim.campaign.cli import app
 
     out, _, _ = local_run
     r = CliRunner().invoke(app, ["campaign", str(campaign_file), "--out", str(out), "--workers", "2", "--quiet"])

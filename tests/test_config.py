@@ -6,8 +6,8 @@ import sys
 import pytest
 import yaml
 
-from campaign.scenario import Scenario, builtin_names, load_scenario
-from core.config import ConfigError
+from hdtsim.campaign.scenario import Scenario, builtin_names, load_scenario
+from hdtsim.core.config import ConfigError
 
 
 @pytest.mark.parametrize("name", builtin_names())
@@ -76,7 +76,7 @@ def test_override_syntax_errors():
 
 
 def _cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "campaign.cli", *args], capture_output=True, text=True, cwd=cwd)
+    return subprocess.run([sys.executable, "-m", "hdtsim", *args], capture_output=True, text=True, cwd=cwd)
 
 
 def test_cli_bad_config_exits_nonzero_and_writes_nothing(tmp_path):

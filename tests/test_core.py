@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from core.frames import Pose
-from core.rundir import RunDir, atomic_path, write_json_atomic
-from core.schemas import Column, SchemaError, TableSchema, read_table, write_table
-from core.seeds import derive_seed, stream
+from hdtsim.core.frames import Pose
+from hdtsim.core.rundir import RunDir, atomic_path, write_json_atomic
+from hdtsim.core.schemas import Column, SchemaError, TableSchema, read_table, write_table
+from hdtsim.core.seeds import derive_seed, stream
 
 
 def test_streams_are_reproducible_and_independent():

@@ -5,9 +5,9 @@ import pytest
 from pydantic import ValidationError
 from scipy.spatial.transform import Rotation
 
-from core.config import format_validation_error
-from render.camera_model import CameraModel, RayGrid
-from render.config import DigicamConfig
+from hdtsim.core.config import format_validation_error
+from hdtsim.render.camera_model import CameraModel, RayGrid
+from hdtsim.render.config import DigicamConfig
 
 
 def _cam(**kw):

@@ -7,18 +7,18 @@ import pytest
 import yaml
 from scipy.spatial.transform import Rotation
 
-from core.rundir import RunDir
-from render import exposure as ex
-from render.calibration import calibrate, render_calibration_images
-from render.camera_model import CameraModel
-from render.config import DigicamConfig
-from render.digicam import DigicamRenderer, light_table
-from render.digicam_io import png_bytes, read_frames_table, read_png, read_truth_table
-from render.digicam_simulate import frame_rng, render_frame, simulate_digicam
-from render.scene import build_scene
-from targets.build import build_target_into_run
-from targets.config import TargetConfig
-from targets.io import read_ply
+from hdtsim.core.rundir import RunDir
+from hdtsim.render import exposure as ex
+from hdtsim.render.calibration import calibrate, render_calibration_images
+from hdtsim.render.camera_model import CameraModel
+from hdtsim.render.config import DigicamConfig
+from hdtsim.render.digicam import DigicamRenderer, light_table
+from hdtsim.render.digicam_io import png_bytes, read_frames_table, read_png, read_truth_table
+from hdtsim.render.digicam_simulate import frame_rng, render_frame, simulate_digicam
+from hdtsim.render.scene import build_scene
+from hdtsim.targets.build import build_target_into_run
+from hdtsim.targets.config import TargetConfig
+from hdtsim.targets.io import read_ply
 
 ROOT = Path(__file__).resolve().parents[1]
 R_MOUNT = Rotation.from_euler("y", -3, degrees=True) * Rotation.from_matrix(np.diag([-1.0, -1, 1]))

@@ -17,7 +17,7 @@ NAMES = ("truth_truth", "flight", "flight_truth")
 @pytest.fixture(scope="module")
 def e2e_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("e2e") / "run"
-    res = subprocess.run([sys.executable, "-m", "campaign.cli", "run", "small", "--out", str(out)],
+    res = subprocess.run([sys.executable, "-m", "hdtsim", "run", "small", "--out", str(out)],
                          capture_output=True, text=True, env=os.environ, timeout=1500)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     for stage in ("target", "simulate", "scan", "digicam", "process", "validate"):
@@ -83,7 +83,7 @@ def test_report_loads_in_chromium(e2e_run):
 
 def test_validate_command_regrades_the_same(e2e_run):
     before = json.loads((e2e_run / "validation/metrics.json").read_text())
-    res = subprocess.run([sys.executable, "-m", "campaign.cli", "validate", str(e2e_run)],
+    res = subprocess.run([sys.executable, "-m", "hdtsim", "validate", str(e2e_run)],
                          capture_output=True, text=True, env=os.environ, timeout=600)
     assert res.returncode == 0, res.stderr
     after = json.loads((e2e_run / "validation/metrics.json").read_text())

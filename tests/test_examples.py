@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from campaign.scenario import load_scenario
+from hdtsim.campaign.scenario import load_scenario
 
 EXAMPLES = sorted(p for p in (Path(__file__).parent.parent / "examples").glob("*.yaml")
                   if not p.name.startswith("campaign_"))

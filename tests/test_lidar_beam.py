@@ -4,10 +4,10 @@ import pytest
 from pydantic import ValidationError
 from scipy import integrate
 
-from core.config import format_validation_error
-from lidarsim.beam import beam_layout, direction_l, ring_count, subray_directions_l
-from lidarsim.config import LidarConfig
-from lidarsim.pattern import frame_period_s, scan_pulses
+from hdtsim.core.config import format_validation_error
+from hdtsim.lidarsim.beam import beam_layout, direction_l, ring_count, subray_directions_l
+from hdtsim.lidarsim.config import LidarConfig
+from hdtsim.lidarsim.pattern import frame_period_s, scan_pulses
 
 
 @pytest.mark.parametrize("n", [1, 7, 19, 37, 61])

@@ -4,19 +4,19 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from lidar_helpers import exact_cfg, small_geometry, small_sections, static_pose_fn
-from lidarsim._kernels import power_extent, pulse_truth
-from lidarsim.config import RadiometryConfig
-from lidarsim.pattern import scan_pulses
-from lidarsim.scan import simulate_scan
-from lidarsim.waveform import cell_range_extent_m, received_power_w
+from hdtsim.lidarsim._kernels import power_extent, pulse_truth
+from hdtsim.lidarsim.config import RadiometryConfig
+from hdtsim.lidarsim.pattern import scan_pulses
+from hdtsim.lidarsim.scan import simulate_scan
+from hdtsim.lidarsim.waveform import cell_range_extent_m, received_power_w
 
 
 def test_compiled_pose_equals_the_scipy_pose_per_pulse():
-    from core.seeds import stream
-    from lidarsim.simulate import lidar_pose_fn
-    from sled.alignment import exact_alignment
-    from sled.trajectory import build_trajectory
-    from targets.truth import build_truth
+    from hdtsim.core.seeds import stream
+    from hdtsim.lidarsim.simulate import lidar_pose_fn
+    from hdtsim.sled.alignment import exact_alignment
+    from hdtsim.sled.trajectory import build_trajectory
+    from hdtsim.targets.truth import build_truth
 
     sc = small_sections()
     traj = build_trajectory(sc.sled, build_truth(sc.target), stream(sc.seed, "sled.trajectory"))
@@ -105,8 +105,8 @@ def test_box_echo_samples_equal_the_closed_form():
     P s sqrt(2 pi) / a [Phi((r - R + a/2) / s) - Phi((r - R - a/2) / s)] to 1e-8 of its peak."""
     from scipy.special import ndtr
 
-    from lidarsim.config import WaveformConfig
-    from lidarsim.waveform import build_waveforms
+    from hdtsim.lidarsim.config import WaveformConfig
+    from hdtsim.lidarsim.waveform import build_waveforms
 
     cfg = WaveformConfig()
     rng = np.random.default_rng(8)
@@ -130,11 +130,11 @@ def test_fused_chain_equals_the_array_kernels():
     """lidarsim._fused.pulse_chain (per pulse: refine, lidar equation, waveform, peaks, truth) gives
     what the array kernels give on the same Mitsuba hits (noise off): refine_hits, power_extent,
     build_waveforms(skip_undetectable), detect, echo_truth and pulse_truth."""
-    from lidarsim._fused import pulse_chain
-    from lidarsim._kernels import beam_axes_mrf, echo_truth, refine_hits
-    from lidarsim.beam import beam_layout
-    from lidarsim.scan import chain_constants
-    from lidarsim.waveform import build_waveforms, detect
+    from hdtsim.lidarsim._fused import pulse_chain
+    from hdtsim.lidarsim._kernels import beam_axes_mrf, echo_truth, refine_hits
+    from hdtsim.lidarsim.beam import beam_layout
+    from hdtsim.lidarsim.scan import chain_constants
+    from hdtsim.lidarsim.waveform import build_waveforms, detect
 
     geom = small_geometry("analytic")
     cfg = exact_cfg(beam={"divergence_mrad": 3.0, "n_subrays": 19},
@@ -193,7 +193,7 @@ def test_counter_normals_are_standard_normal_and_independent():
     batching of the calls."""
     from scipy import stats
 
-    from lidarsim._fused import counter_normals
+    from hdtsim.lidarsim._fused import counter_normals
 
     n_p, n_k = 2000, 500
     pulse = np.repeat(np.arange(n_p, dtype=np.int64), n_k)

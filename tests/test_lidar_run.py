@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from campaign.cli import app
-from core.lidar_schema import LIDAR_FILE, LIDAR_PARTS_TRUTH_FILE, LIDAR_RETURNS_TRUTH_FILE, LIDAR_TRUTH_FILE
-from core.rundir import sha256_file
+from hdtsim.campaign.cli import app
+from hdtsim.core.lidar_schema import LIDAR_FILE, LIDAR_PARTS_TRUTH_FILE, LIDAR_RETURNS_TRUTH_FILE, LIDAR_TRUTH_FILE
+from hdtsim.core.rundir import sha256_file
 
 FILES = (LIDAR_FILE, LIDAR_TRUTH_FILE, LIDAR_RETURNS_TRUTH_FILE, LIDAR_PARTS_TRUTH_FILE)
 FAST = ["--set", "lidar.beam.n_subrays=7", "--set", "lidar.scan.stop_s=4.5"]
@@ -36,8 +36,8 @@ def test_same_seed_same_bytes(runs):
 
 
 def test_tables_and_manifest(runs):
-    from core.lidar_schema import LIDAR_SCHEMA, LIDAR_TRUTH_SCHEMA
-    from core.schemas import read_table
+    from hdtsim.core.lidar_schema import LIDAR_SCHEMA, LIDAR_TRUTH_SCHEMA
+    from hdtsim.core.schemas import read_table
 
     a = runs[0]
     m = json.loads((a / "manifest.json").read_text())
@@ -55,7 +55,7 @@ def test_tables_and_manifest(runs):
     np.testing.assert_allclose(np.column_stack([r["x_l_m"], r["y_l_m"], r["z_l_m"]]), r["range_m"][:, None] * d,
                                atol=1e-9)
     # pulse energy over parts sums to one
-    from core.lidar_schema import LIDAR_PARTS_TRUTH_SCHEMA
+    from hdtsim.core.lidar_schema import LIDAR_PARTS_TRUTH_SCHEMA
 
     p = read_table(a / LIDAR_PARTS_TRUTH_FILE, LIDAR_PARTS_TRUTH_SCHEMA)
     np.testing.assert_allclose(np.bincount(np.searchsorted(t["pulse"], p["pulse"]), p["energy_fraction"]), 1.0)
@@ -64,15 +64,15 @@ def test_tables_and_manifest(runs):
 def test_las_export_in_lidar_frame_and_mrf(runs, tmp_path):
     import laspy
 
-    from core.lidar_schema import LIDAR_SCHEMA
-    from core.schemas import read_table
-    from lidarsim.io import write_las
-    from lidarsim.simulate import lidar_pose_fn
-    from sled.alignment import exact_alignment
-    from sled.trajectory import build_trajectory
-    from campaign.scenario import load_scenario
-    from core.seeds import stream
-    from targets.truth import build_truth
+    from hdtsim.core.lidar_schema import LIDAR_SCHEMA
+    from hdtsim.core.schemas import read_table
+    from hdtsim.lidarsim.io import write_las
+    from hdtsim.lidarsim.simulate import lidar_pose_fn
+    from hdtsim.sled.alignment import exact_alignment
+    from hdtsim.sled.trajectory import build_trajectory
+    from hdtsim.campaign.scenario import load_scenario
+    from hdtsim.core.seeds import stream
+    from hdtsim.targets.truth import build_truth
 
     a = runs[0]
     r = read_table(a / LIDAR_FILE, LIDAR_SCHEMA)
@@ -106,10 +106,10 @@ def test_scene_cached_per_process_by_target_content(tmp_path):
     """Cases that share a target build the Mitsuba scene once per worker."""
     import shutil
 
-    from campaign.scenario import load_scenario
-    from core.rundir import RunDir
-    from lidarsim.simulate import load_geometry
-    from targets.build import build_target_into_run
+    from hdtsim.campaign.scenario import load_scenario
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.lidarsim.simulate import load_geometry
+    from hdtsim.targets.build import build_target_into_run
 
     sc = load_scenario("small")
     a, b = RunDir(tmp_path / "a"), RunDir(tmp_path / "b")

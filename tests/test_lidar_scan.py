@@ -3,12 +3,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from core.frames import Pose
+from hdtsim.core.frames import Pose
 from lidar_helpers import aim, exact_cfg, small_geometry, small_truth, static_pose_fn
-from lidarsim.beam import beam_layout, direction_l, subray_directions_l
-from lidarsim.pattern import scan_pulses
-from lidarsim.scan import simulate_scan
-from lidarsim.waveform import C_M_S
+from hdtsim.lidarsim.beam import beam_layout, direction_l, subray_directions_l
+from hdtsim.lidarsim.pattern import scan_pulses
+from hdtsim.lidarsim.scan import simulate_scan
+from hdtsim.lidarsim.waveform import C_M_S
 
 
 def _kinds(geom, part_id):

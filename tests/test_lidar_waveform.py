@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from lidarsim.config import RadiometryConfig, WaveformConfig
-from lidarsim.waveform import (C_M_S, bin_m, build_waveforms, detect, range_sigma_m, received_power_w,
+from hdtsim.lidarsim.config import RadiometryConfig, WaveformConfig
+from hdtsim.lidarsim.waveform import (C_M_S, bin_m, build_waveforms, detect, range_sigma_m, received_power_w,
                                select_returns)
 
 CFG = WaveformConfig(noise_power_w=0.0, range_noise_m=0.0)
@@ -127,8 +127,8 @@ K_POW = 2000.0 * (np.pi * 0.05 ** 2 / 4) * 0.5 / np.pi  # P_t A_r eta / pi (Radi
 
 def _simulated(t, cosi, cfg, n=19, div=2e-3, trunc=1.5):
     """The simulator's waveform path for one pulse whose sub-ray ranges / incidences are given."""
-    from lidarsim.beam import beam_layout
-    from lidarsim.waveform import cell_range_extent_m
+    from hdtsim.lidarsim.beam import beam_layout
+    from hdtsim.lidarsim.waveform import cell_range_extent_m
 
     L = beam_layout(div, n, trunc)
     p = K_POW * L.weight * 0.5 * cosi / t ** 2
@@ -138,7 +138,7 @@ def _simulated(t, cosi, cfg, n=19, div=2e-3, trunc=1.5):
 
 
 def _subray_dirs(n=19, div=2e-3, trunc=1.5):
-    from lidarsim.beam import beam_layout
+    from hdtsim.lidarsim.beam import beam_layout
 
     L = beam_layout(div, n, trunc)
     d = np.column_stack([L.transverse_offsets(), np.ones(L.n)])

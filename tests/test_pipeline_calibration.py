@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from pipeline.attitude import CameraModel
-from pipeline.calibration import board_object_points, calibrate, find_corners
-from pipeline.config import CalibrationConfig
+from hdtsim.pipeline.attitude import CameraModel
+from hdtsim.pipeline.calibration import board_object_points, calibrate, find_corners
+from hdtsim.pipeline.config import CalibrationConfig
 
 W, H = 360, 240  # the digicam's 12 degree field at half its resolution (keeps the test fast)
 FX = (W / 2) / np.tan(np.radians(6.0))
@@ -115,10 +115,10 @@ def test_calibration_recovers_the_camera_from_synthetic_views():
 def test_calibration_of_rendered_digicam_views():
     """The digicam engineer's rendered calibration views (Mitsuba, PSF, noise) calibrate to the
     configured camera (configuration read here only to grade)."""
-    from core.seeds import stream
-    from render.calibration import render_calibration_images
-    from render.camera_model import CameraModel as RenderCamera
-    from render.config import DigicamConfig
+    from hdtsim.core.seeds import stream
+    from hdtsim.render.calibration import render_calibration_images
+    from hdtsim.render.camera_model import CameraModel as RenderCamera
+    from hdtsim.render.config import DigicamConfig
 
     dcfg = DigicamConfig.model_validate({"calibration": {"n_views": 10}})
     rc = RenderCamera.from_config(dcfg.camera)
@@ -135,8 +135,8 @@ def _bench_problem(seed: int, noise_px: float = 0.05, flip_every: int = 5):
     """Synthetic corners of 16 board views projected through a known 720 x 480, 12 deg camera whose
     principal point is off centre (cx - 4, cy + 6 px), with its surveyed board poses in the bench frame
     (0.5 mm, 0.05 mrad); every `flip_every`-th view's corners come in the 180 deg turned order."""
-    from core.frames import Pose
-    from pipeline.calibration import project_points
+    from hdtsim.core.frames import Pose
+    from hdtsim.pipeline.calibration import project_points
 
     w, h = 720, 480
     fx = (w / 2) / np.tan(np.radians(6.0))
@@ -168,8 +168,8 @@ def _bench_rays(K, dist, R_bench_cam, px):
 
 
 def test_joint_bench_solve_points_central_rays_right_where_the_principal_point_is_off():
-    from pipeline.calibration import initial_bench_pose, solve_bench_pose
-    from core.frames import Pose
+    from hdtsim.pipeline.calibration import initial_bench_pose, solve_bench_pose
+    from hdtsim.core.frames import Pose
 
     (w, h), intr, obj, T_bc, img, survey = _bench_problem(9)
     op = [obj.astype(np.float32)] * len(img)
@@ -201,7 +201,7 @@ def test_joint_bench_solve_points_central_rays_right_where_the_principal_point_i
 
 def test_calibrate_with_board_poses_and_config_options():
     """calibrate() on images with surveyed poses: the joint solution, its JSON, survey_priors off."""
-    from core.frames import Pose
+    from hdtsim.core.frames import Pose
 
     rng = np.random.default_rng(3)
     views = _views(rng, 8)
@@ -229,12 +229,12 @@ def test_calibrate_with_board_poses_and_config_options():
 
 
 def test_survey_board_poses_and_views_json_round_trip(tmp_path):
-    from core.digicam_schema import CALIBRATION_DIR, DIGICAM_DIR, VIEWS_JSON
-    from core.frames import Pose
-    from core.rundir import RunDir, write_json_atomic
-    from pipeline.io import read_calibration_board_poses
-    from render.calibration import BoardView, exact_board_poses, survey_board_poses, views_document
-    from render.config import CalibrationConfig as RenderCal
+    from hdtsim.core.digicam_schema import CALIBRATION_DIR, DIGICAM_DIR, VIEWS_JSON
+    from hdtsim.core.frames import Pose
+    from hdtsim.core.rundir import RunDir, write_json_atomic
+    from hdtsim.pipeline.io import read_calibration_board_poses
+    from hdtsim.render.calibration import BoardView, exact_board_poses, survey_board_poses, views_document
+    from hdtsim.render.config import CalibrationConfig as RenderCal
 
     cc = RenderCal()
     views = [BoardView(Rotation.from_euler("x", 10.0 * i, degrees=True), np.array([0.0, 0.1 * i, 7.0])) for i in range(400)]
@@ -255,11 +255,11 @@ def test_survey_board_poses_and_views_json_round_trip(tmp_path):
 def test_joint_calibration_of_rendered_digicam_views():
     """Rendered calibration views (Mitsuba, PSF, noise) with their surveyed board poses: the bench-frame
     rays of the jointly solved camera point right to a few hundredths of a mrad across the field."""
-    from core.frames import Pose
-    from core.seeds import stream
-    from render.calibration import render_calibration_images, survey_board_poses
-    from render.camera_model import CameraModel as RenderCamera
-    from render.config import DigicamConfig
+    from hdtsim.core.frames import Pose
+    from hdtsim.core.seeds import stream
+    from hdtsim.render.calibration import render_calibration_images, survey_board_poses
+    from hdtsim.render.camera_model import CameraModel as RenderCamera
+    from hdtsim.render.config import DigicamConfig
 
     dcfg = DigicamConfig()
     rc = RenderCamera.from_config(dcfg.camera)

@@ -7,12 +7,12 @@ import textwrap
 import numpy as np
 import pytest
 
-from pipeline.chain import hazards_and_site
-from pipeline.config import HazardConfig, PipelineConfig, SiteConfig
-from pipeline.hazards import SAFE, UNKNOWN, UNSAFE, ElevationMap, HazardMaps, MapFrame, cost_map, \
+from hdtsim.pipeline.chain import hazards_and_site
+from hdtsim.pipeline.config import HazardConfig, PipelineConfig, SiteConfig
+from hdtsim.pipeline.hazards import SAFE, UNKNOWN, UNSAFE, ElevationMap, HazardMaps, MapFrame, cost_map, \
     detect_hazards, elevation_map, slope_roughness
-from pipeline.plugins import PluginError, resolve
-from pipeline.site import select_site
+from hdtsim.pipeline.plugins import PluginError, resolve
+from hdtsim.pipeline.site import select_site
 
 FRAME = MapFrame(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, 1.0]))
 
@@ -111,7 +111,7 @@ def test_detect_hazards_end_to_end_on_points():
 
 def test_plugged_in_user_stage_replaces_default(tmp_path, monkeypatch):
     (tmp_path / "my_hdt_plugins.py").write_text(textwrap.dedent("""
-        from pipeline.site import SiteResult
+        from hdtsim.pipeline.site import SiteResult
         CALLS = []
         def lowest_u_site(maps, cfg, offset=0.0):
             CALLS.append((maps.cost.shape, cfg.impl, offset))
@@ -129,7 +129,7 @@ def test_plugged_in_user_stage_replaces_default(tmp_path, monkeypatch):
     assert resolve("site", "paper") is select_site
     with pytest.raises(PluginError):
         resolve("site", "my_hdt_plugins:nope")
-    from core.config import ConfigError  # noqa: F401
+    from hdtsim.core.config import ConfigError  # noqa: F401
     from pydantic import ValidationError
 
     with pytest.raises(ValidationError, match="no site implementation named"):

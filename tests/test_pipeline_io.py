@@ -6,11 +6,11 @@ import json
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.rundir import RunDir
-from pipeline.hazards import HazardConfig, MapFrame, detect_hazards
-from pipeline.io import read_trajectory, write_maps, write_points, write_site, write_trajectory
-from pipeline.site import select_site
-from pipeline.trajectory import EstimatedTrajectory
+from hdtsim.core.rundir import RunDir
+from hdtsim.pipeline.hazards import HazardConfig, MapFrame, detect_hazards
+from hdtsim.pipeline.io import read_trajectory, write_maps, write_points, write_site, write_trajectory
+from hdtsim.pipeline.site import select_site
+from hdtsim.pipeline.trajectory import EstimatedTrajectory
 
 
 def test_products_round_trip(tmp_path):

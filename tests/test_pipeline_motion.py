@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.frames import Pose
-from pipeline.motion_correction import motion_correct
-from pipeline.trajectory import EstimatedTrajectory, combine
+from hdtsim.core.frames import Pose
+from hdtsim.pipeline.motion_correction import motion_correct
+from hdtsim.pipeline.trajectory import EstimatedTrajectory, combine
 
 PLANE_Z = 700.0  # the wall: z = 700, facing the sled (-z)
 SPHERE_C = np.array([-38.0, 2.0, 700.0])

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from core.frames import Pose
-from pipeline.config import NavigationConfig
-from pipeline.navigation import earth_rate_mrf, navigate
-from core.geodesy import WGS84_A_M, WGS84_E2
-from pipeline.strapdown import gravity_mrf
+from hdtsim.core.frames import Pose
+from hdtsim.pipeline.config import NavigationConfig
+from hdtsim.pipeline.navigation import earth_rate_mrf, navigate
+from hdtsim.core.geodesy import WGS84_A_M, WGS84_E2
+from hdtsim.pipeline.strapdown import gravity_mrf
 
 LAT, LON, H = np.radians(35.69), np.radians(-117.69), 680.0
 

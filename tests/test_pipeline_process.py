@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from core.rundir import RunDir
-from core.schemas import read_table
-from core.sensors import TRAJECTORY_SCHEMA, read_sled_survey
-from pipeline.config import DigicamReadConfig, PipelineConfig
-from pipeline.digicam import detect_led, drop_led_centroids, frame_times, interpolate_fixes, led_blob
-from pipeline.io import PRODUCT_ATTITUDE_FRAMES, read_ldm, read_measured_alignment, read_survey, read_trajectory
+from hdtsim.core.rundir import RunDir
+from hdtsim.core.schemas import read_table
+from hdtsim.core.sensors import TRAJECTORY_SCHEMA, read_sled_survey
+from hdtsim.pipeline.config import DigicamReadConfig, PipelineConfig
+from hdtsim.pipeline.digicam import detect_led, drop_led_centroids, frame_times, interpolate_fixes, led_blob
+from hdtsim.pipeline.io import PRODUCT_ATTITUDE_FRAMES, read_ldm, read_measured_alignment, read_survey, read_trajectory
 
 
 # ------------------------------------------------------------------------------------ pieces
@@ -90,7 +90,7 @@ def _exact_errors(run: RunDir, name: str) -> tuple[float, float]:
 
 @pytest.fixture(scope="module")
 def sim_run(tmp_path_factory, small_scenario):
-    from campaign.runner import run_scenario
+    from hdtsim.campaign.runner import run_scenario
 
     res = run_scenario(small_scenario, tmp_path_factory.mktemp("proc_sim"), stages=["simulate", "process"])
     return res
@@ -124,7 +124,7 @@ def test_simulate_only_run_skips_what_it_lacks_and_flight_truth_follows_the_ldm(
 def test_cli_process_reads_the_manifest_config(sim_run):
     from typer.testing import CliRunner
 
-    from campaign.cli import app
+    from hdtsim.campaign.cli import app
 
     run = sim_run.run
     r = CliRunner().invoke(app, ["process", str(run.root), "--quiet", "--set", "pipeline.trajectories=[flight]",
@@ -142,8 +142,8 @@ def test_cli_process_reads_the_manifest_config(sim_run):
 # ------------------------------------------------------------------------------------ whole small run
 @pytest.mark.slow
 def test_whole_small_run_truth_truth(tmp_path):
-    from campaign.runner import run_scenario, stage_names
-    from campaign.scenario import load_scenario
+    from hdtsim.campaign.runner import run_scenario, stage_names
+    from hdtsim.campaign.scenario import load_scenario
 
     sc = load_scenario("small", ["digicam.sequence.max_frames=60", "digicam.calibration.n_views=6"])
     stages = [s for s in ("simulate", "scan", "digicam", "process") if s in stage_names()]

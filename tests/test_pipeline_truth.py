@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from pipeline.attitude import CameraModel, estimate_attitudes, fit_attitude, solve_frame
-from pipeline.centroids import extract_centroids
-from pipeline.config import AttitudeConfig, CentroidConfig
-from pipeline.ldm_position import Polyline, intersect_range_curve, retro_curve, sensor_positions
+from hdtsim.pipeline.attitude import CameraModel, estimate_attitudes, fit_attitude, solve_frame
+from hdtsim.pipeline.centroids import extract_centroids
+from hdtsim.pipeline.config import AttitudeConfig, CentroidConfig
+from hdtsim.pipeline.ldm_position import Polyline, intersect_range_curve, retro_curve, sensor_positions
 
 
 # ------------------------------------------------------------------------------------ LDM position

@@ -5,7 +5,7 @@ import numpy as np
 
 
 def test_variant_renders_small_image():
-    from render.variant import mitsuba, selected_variant
+    from hdtsim.render.variant import mitsuba, selected_variant
 
     mi = mitsuba()
     variant = selected_variant()
@@ -35,7 +35,7 @@ def test_variant_renders_small_image():
 
 
 def test_llvm_candidates_include_the_wheel():
-    from render.variant import llvm_candidates
+    from hdtsim.render.variant import llvm_candidates
 
     cands = llvm_candidates()
     assert any("libLLVM" in os.path.basename(c) for c in cands)

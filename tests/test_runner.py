@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from campaign.runner import run_scenario, stage_names
+from hdtsim.campaign.runner import run_scenario, stage_names
 
 
 def test_stage_order_and_prerequisites(tmp_path, small_scenario):
@@ -22,8 +22,8 @@ def test_stage_order_and_prerequisites(tmp_path, small_scenario):
 def test_optical_stages_reuse_the_runs_target_and_trajectory_with_identical_outputs(tmp_path, small_scenario):
     """In a run, scan reuses the target and exact trajectory of the earlier stages: same bytes as the
     standalone `hdtsim scan`, which rebuilds them from the cache and the seed stream."""
-    from core.rundir import RunDir
-    from lidarsim.simulate import scan_into_run
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.lidarsim.simulate import scan_into_run
 
     res = run_scenario(small_scenario, tmp_path / "r", stages=["simulate", "scan"])
     assert res.context["lidar"].trajectory is res.context["sled"].trajectory

@@ -9,10 +9,10 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
-from core.seeds import stream
-from sled.config import InstrumentsConfig, SledConfig
-from targets.config import TargetConfig
-from targets.truth import build_truth
+from hdtsim.core.seeds import stream
+from hdtsim.sled.config import InstrumentsConfig, SledConfig
+from hdtsim.targets.config import TargetConfig
+from hdtsim.targets.truth import build_truth
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "campaign" / "scenarios"
 
@@ -29,7 +29,7 @@ def load_sections(name: str, sled_overrides: dict | None = None, instruments_ove
 
 @lru_cache(maxsize=4)
 def scenario_trajectory(name: str):
-    from sled.trajectory import build_trajectory
+    from hdtsim.sled.trajectory import build_trajectory
 
     tc, sc, ic, seed = load_sections(name)
     truth = build_truth(tc)

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from core.frames import Pose
-from core.seeds import stream
-from sled.alignment import exact_alignment, sensor_kinematics
-from sled.allan import allan_deviation
-from sled.config import ImuConfig
-from sled.earth import Site, normal_gravity_m_s2
-from sled.imu import DEG_PER_H, DEG_PER_SQRT_H, FLICKER_ALLAN_FACTOR, MICRO_G, apply_imu_errors, exact_increments, quantise
-from sled.trajectory import Trajectory
+from hdtsim.core.frames import Pose
+from hdtsim.core.seeds import stream
+from hdtsim.sled.alignment import exact_alignment, sensor_kinematics
+from hdtsim.sled.allan import allan_deviation
+from hdtsim.sled.config import ImuConfig
+from hdtsim.sled.earth import Site, normal_gravity_m_s2
+from hdtsim.sled.imu import DEG_PER_H, DEG_PER_SQRT_H, FLICKER_ALLAN_FACTOR, MICRO_G, apply_imu_errors, exact_increments, quantise
+from hdtsim.sled.trajectory import Trajectory
 from test_sled_helpers import scenario_trajectory, strapdown
 
 
@@ -110,7 +110,7 @@ def test_turn_on_bias_and_errors_off():
     # the mean rate error over 10 s is the turn-on bias (about 1 deg/h) plus small terms
     assert np.abs(eth.sum(axis=0) / 10.0).max() < 5 * 1.0 * DEG_PER_H
     traj, _, sc, ic, seed = scenario_trajectory("small")
-    from sled.imu import simulate_imu
+    from hdtsim.sled.imu import simulate_imu
 
     off = simulate_imu(traj, exact_alignment(sc).T_bench_imu, Site.from_config(sc.site),
                        ic.imu.model_copy(update={"errors_on": False}), stream(seed, "sled.imu"))

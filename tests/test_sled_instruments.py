@@ -5,14 +5,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from core.frames import Pose
-from core.seeds import stream
-from core.sensors import read_alignment
-from sled.alignment import exact_alignment, measured_alignment, sensor_kinematics, sensor_pose
-from sled.earth import Site, ecef_to_geodetic, geodetic_to_ecef
-from sled.io import read_bench_alignment, write_bench_alignment
-from sled.ldm import simulate_ldm
-from sled.qflex import exact_specific_force, simulate_qflex
+from hdtsim.core.frames import Pose
+from hdtsim.core.seeds import stream
+from hdtsim.core.sensors import read_alignment
+from hdtsim.sled.alignment import exact_alignment, measured_alignment, sensor_kinematics, sensor_pose
+from hdtsim.sled.earth import Site, ecef_to_geodetic, geodetic_to_ecef
+from hdtsim.sled.io import read_bench_alignment, write_bench_alignment
+from hdtsim.sled.ldm import simulate_ldm
+from hdtsim.sled.qflex import exact_specific_force, simulate_qflex
 from test_sled_helpers import load_sections, scenario_trajectory
 
 

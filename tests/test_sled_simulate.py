@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from core.rundir import RunDir, sha256_file
-from core.schemas import read_table
-from core.sensors import IMU_SCHEMA, LDM_SCHEMA, TRAJECTORY_SCHEMA, accel_ids_from_columns, accel_schema, read_alignment, read_timing
-from sled.simulate import simulate_sled, write_sled_run
-from targets.truth import build_truth
+from hdtsim.core.rundir import RunDir, sha256_file
+from hdtsim.core.schemas import read_table
+from hdtsim.core.sensors import IMU_SCHEMA, LDM_SCHEMA, TRAJECTORY_SCHEMA, accel_ids_from_columns, accel_schema, read_alignment, read_timing
+from hdtsim.sled.simulate import simulate_sled, write_sled_run
+from hdtsim.targets.truth import build_truth
 from test_sled_helpers import load_sections
 
 FILES = ("sensors/imu.parquet", "sensors/ldm.parquet", "sensors/accel.parquet", "sensors/timing.json",
@@ -68,7 +68,7 @@ def test_cli_simulate_writes_a_complete_run(tmp_path):
     pytest.importorskip("typer")
     from typer.testing import CliRunner
 
-    from campaign.cli import app
+    from hdtsim.campaign.cli import app
 
     out = tmp_path / "run"
     r = CliRunner().invoke(app, ["simulate", "small", "--out", str(out)])

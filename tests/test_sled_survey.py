@@ -4,14 +4,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from core.config import ConfigError
-from core.rundir import RunDir, sha256_file
-from core.sensors import read_sled_survey
-from sled.alignment import exact_alignment
-from sled.simulate import simulate_sled, write_sled_run
-from sled.survey import survey_sled
-from core.seeds import stream
-from targets.truth import build_truth
+from hdtsim.core.config import ConfigError
+from hdtsim.core.rundir import RunDir, sha256_file
+from hdtsim.core.sensors import read_sled_survey
+from hdtsim.sled.alignment import exact_alignment
+from hdtsim.sled.simulate import simulate_sled, write_sled_run
+from hdtsim.sled.survey import survey_sled
+from hdtsim.core.seeds import stream
+from hdtsim.targets.truth import build_truth
 from test_sled_helpers import load_sections
 
 
@@ -75,6 +75,6 @@ def test_sled_survey_file_round_trip_and_determinism(tmp_path, small):
     write_sled_run(b, simulate_sled(sc, ic, truth, 1), sc)
     assert sha256_file(a.sensors / "sled_survey.json") == sha256_file(b.sensors / "sled_survey.json")
     with pytest.raises(ValueError, match="not a sled survey"):
-        from core.sensors import SledSurvey
+        from hdtsim.core.sensors import SledSurvey
 
         SledSurvey.from_json({"format": "x"})

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from core.config import ConfigError
-from core.seeds import stream
-from sled.trajectory import Trajectory, build_profile, build_trajectory
-from targets.truth import build_truth
+from hdtsim.core.config import ConfigError
+from hdtsim.core.seeds import stream
+from hdtsim.sled.trajectory import Trajectory, build_profile, build_trajectory
+from hdtsim.targets.truth import build_truth
 from test_sled_helpers import load_sections, scenario_trajectory
 
 

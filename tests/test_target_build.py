@@ -4,9 +4,9 @@ import os
 import numpy as np
 import pytest
 
-from core.rundir import RunDir
-from targets.build import build_target_into_run, target_key
-from targets.io import read_survey_csv, read_target_json
+from hdtsim.core.rundir import RunDir
+from hdtsim.targets.build import build_target_into_run, target_key
+from hdtsim.targets.io import read_survey_csv, read_target_json
 
 
 def test_files_written(small_run):
@@ -47,7 +47,7 @@ def test_same_config_same_bytes_and_cache(tmp_path, small_scenario, monkeypatch)
 
 
 def test_cache_key_follows_content(small_scenario):
-    from campaign.scenario import load_scenario
+    from hdtsim.campaign.scenario import load_scenario
 
     other = load_scenario("small", ["target.hemispheres.0.radius_m=0.9"])
     assert target_key(other.target) != target_key(small_scenario.target)
@@ -60,7 +60,7 @@ def test_cli_target_writes_manifest_last(tmp_path):
     import sys
 
     out = tmp_path / "run"
-    res = subprocess.run([sys.executable, "-m", "campaign.cli", "target", "small", "--out", str(out)],
+    res = subprocess.run([sys.executable, "-m", "hdtsim", "target", "small", "--out", str(out)],
                          capture_output=True, text=True, env=os.environ)
     assert res.returncode == 0, res.stderr
     m = json.loads((out / "manifest.json").read_text())
@@ -71,8 +71,8 @@ def test_cli_target_writes_manifest_last(tmp_path):
 def test_step_is_reproducible(tmp_path, small_scenario):
     import time
 
-    from targets.cad import build_parts
-    from targets.io import write_step
+    from hdtsim.targets.cad import build_parts
+    from hdtsim.targets.io import write_step
 
     parts = build_parts(small_scenario.target)
     a = write_step(tmp_path / "a.step", parts).read_bytes()

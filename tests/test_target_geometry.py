@@ -4,10 +4,10 @@ import math
 import numpy as np
 import pytest
 
-from targets.cad import build_parts
-from targets.io import read_ply, read_target_json
-from targets.mesh import tessellate
-from targets.truth import Plane, fit_plane
+from hdtsim.targets.cad import build_parts
+from hdtsim.targets.io import read_ply, read_target_json
+from hdtsim.targets.mesh import tessellate
+from hdtsim.targets.truth import Plane, fit_plane
 
 
 @pytest.fixture(scope="module")
@@ -141,8 +141,8 @@ def test_true_hazards_by_radius(small_run):
 
 
 def test_hdt1b_target_facts():
-    from campaign.scenario import load_scenario
-    from targets.truth import build_truth
+    from hdtsim.campaign.scenario import load_scenario
+    from hdtsim.targets.truth import build_truth
 
     sc = load_scenario("hdt1b")
     truth = build_truth(sc.target)

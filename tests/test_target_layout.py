@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from campaign.scenario import load_scenario
-from targets.geometry import (golombek_rapp_cfa, golombek_rapp_q, hemisphere_centers_wall, resolve_hemispheres,
+from hdtsim.campaign.scenario import load_scenario
+from hdtsim.targets.geometry import (golombek_rapp_cfa, golombek_rapp_q, hemisphere_centers_wall, resolve_hemispheres,
                               sample_golombek_rapp_radii)
 
 
@@ -33,7 +33,7 @@ def test_generator_places_non_overlapping_hemispheres_on_boards():
 
 
 def test_generator_reports_when_it_cannot_fit():
-    from core.config import ConfigError
+    from hdtsim.core.config import ConfigError
 
     with pytest.raises(ConfigError, match="target.generator.count"):
         sc = load_scenario("small", ["target.generator.count=400", "target.generator.radius.r_min_m=0.8",

@@ -7,7 +7,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from chromium_page import chromium, load_page  # noqa: E402
-from validation.html import HtmlReport  # noqa: E402
+from hdtsim.validation.html import HtmlReport  # noqa: E402
 
 
 def _report():

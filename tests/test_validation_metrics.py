@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from validation.shape_metrics import shape_residuals
-from validation.trajectory_metrics import phase_masks, trajectory_errors
+from hdtsim.validation.shape_metrics import shape_residuals
+from hdtsim.validation.trajectory_metrics import phase_masks, trajectory_errors
 
 
 def test_trajectory_errors_zero_and_known_offset():
@@ -22,7 +22,7 @@ def test_trajectory_errors_zero_and_known_offset():
 
 
 def test_shape_residuals_on_constructed_points(small_run):
-    from targets.io import read_target_json
+    from hdtsim.targets.io import read_target_json
 
     run, _ = small_run
     truth, _ = read_target_json(run.truth / "target.json")
@@ -47,8 +47,8 @@ def test_shape_residuals_on_constructed_points(small_run):
 
 
 def test_hazard_detection_on_constructed_maps(small_run):
-    from targets.io import read_target_json
-    from validation.hazard_metrics import detect_hazards, site_truly_safe
+    from hdtsim.targets.io import read_target_json
+    from hdtsim.validation.hazard_metrics import detect_hazards, site_truly_safe
 
     run, _ = small_run
     truth, _ = read_target_json(run.truth / "target.json")

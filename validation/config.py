@@ -1,7 +1,7 @@
 """Configuration of validation (grows with the validation issue)."""
 from __future__ import annotations
 
-from core.config import StrictModel
+from hdtsim.core.config import StrictModel
 
 
 class ValidationConfig(StrictModel):

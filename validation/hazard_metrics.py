@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from targets.truth import TargetTruth
+from hdtsim.targets.truth import TargetTruth
 
 
 def _project(truth: TargetTruth, p_mrf: np.ndarray) -> np.ndarray:

@@ -6,10 +6,10 @@ from typing import Any
 
 import numpy as np
 
-from validation.figures import (maps_figure, point_cloud_figure, residual_histograms_figure,
+from hdtsim.validation.figures import (maps_figure, point_cloud_figure, residual_histograms_figure,
                                 safe_map_with_hazards_figure, trajectories_figure, trajectory_errors_figure)
-from validation.html import HtmlReport
-from validation.validate import PAPER, Validation
+from hdtsim.validation.html import HtmlReport
+from hdtsim.validation.validate import PAPER, Validation
 
 
 def _get(d: dict, path: str, default=float("nan")):

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from targets.truth import TargetTruth
+from hdtsim.targets.truth import TargetTruth
 
 
 @dataclass(frozen=True)

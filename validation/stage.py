@@ -4,9 +4,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from core.rundir import RunDir, package_versions, write_bytes_atomic, write_json_atomic, write_text_atomic
-from validation.report import build_report
-from validation.validate import validate_run
+from hdtsim.core.rundir import RunDir, package_versions, write_bytes_atomic, write_json_atomic, write_text_atomic
+from hdtsim.validation.report import build_report
+from hdtsim.validation.validate import validate_run
 
 
 def _clean(obj: Any) -> Any:

@@ -26,14 +26,14 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from core.lidar_schema import LIDAR_FILE, LIDAR_SCHEMA
-from core.rundir import RunDir
-from core.schemas import read_table
-from core.sensors import TRAJECTORY_SCHEMA, read_alignment
-from targets.io import read_target_json
-from validation.hazard_metrics import detect_hazards, site_truly_safe
-from validation.shape_metrics import shape_residuals
-from validation.trajectory_metrics import phase_masks, trajectory_errors
+from hdtsim.core.lidar_schema import LIDAR_FILE, LIDAR_SCHEMA
+from hdtsim.core.rundir import RunDir
+from hdtsim.core.schemas import read_table
+from hdtsim.core.sensors import TRAJECTORY_SCHEMA, read_alignment
+from hdtsim.targets.io import read_target_json
+from hdtsim.validation.hazard_metrics import detect_hazards, site_truly_safe
+from hdtsim.validation.shape_metrics import shape_residuals
+from hdtsim.validation.trajectory_metrics import phase_masks, trajectory_errors
 
 TRAJECTORY_NAMES = ("exact", "truth_truth", "flight", "flight_truth")
 # a trajectory whose position RMS exceeds this is "diverged": not used for motion correction
@@ -53,7 +53,7 @@ class Validation:
 
 
 def _exact_trajectory(run: RunDir):
-    from pipeline.trajectory import EstimatedTrajectory
+    from hdtsim.pipeline.trajectory import EstimatedTrajectory
 
     d = read_table(run.truth / "trajectory.parquet", TRAJECTORY_SCHEMA)
     return EstimatedTrajectory(d["t_s"], np.column_stack([d["x_m"], d["y_m"], d["z_m"]]),
@@ -97,7 +97,7 @@ def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshol
     # ------------------------------------------------------------------ same trajectory
     diverged: dict[str, float] = {}
     estimates = {}
-    from pipeline.io import read_trajectory
+    from hdtsim.pipeline.io import read_trajectory
 
     for name in TRAJECTORY_NAMES[1:]:
         p = run.products / f"traj_{name}.parquet"
@@ -123,7 +123,7 @@ def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshol
     lidar_path = run.root / LIDAR_FILE
     clouds: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     if lidar_path.exists():
-        from pipeline.motion_correction import motion_correct
+        from hdtsim.pipeline.motion_correction import motion_correct
 
         lid = read_table(lidar_path, LIDAR_SCHEMA)
         p_l = np.column_stack([lid["x_l_m"], lid["y_l_m"], lid["z_l_m"]])
@@ -133,7 +133,7 @@ def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshol
         for name in ("truth_truth", "flight", "flight_truth"):
             pp = run.products / f"points_{name}.parquet"
             if pp.exists():
-                from pipeline.io import PRODUCT_POINTS
+                from hdtsim.pipeline.io import PRODUCT_POINTS
 
                 d = read_table(pp, PRODUCT_POINTS)
                 clouds[name] = (d["t"], np.column_stack([d["x_mrf_m"], d["y_mrf_m"], d["z_mrf_m"]]))
