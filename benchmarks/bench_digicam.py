@@ -70,18 +70,17 @@ def main() -> None:
     from hdtsim.render.variant import mitsuba
     from hdtsim.targets.build import build_target_into_run
     from hdtsim.targets.config import TargetConfig
-    from hdtsim.targets.io import read_ply
+    from hdtsim.core.scene_model import SceneModel
 
     raw = yaml.safe_load((ROOT / "campaign/scenarios/hdt1b.yaml").read_text())
     tcfg = TargetConfig.model_validate(raw["target"])
     run = RunDir(Path(tempfile.mkdtemp()) / "run")
     res = build_target_into_run(tcfg, run, 1)
-    mesh = read_ply(run.truth / "target.ply")
     dcfg = DigicamConfig()
     cam = CameraModel.from_config(dcfg.camera)
     lights = light_table(res.truth, tcfg)
     t0 = time.perf_counter()
-    bundle = build_scene(mesh, res.document, lights_emit=False, albedo_scale=0.0)
+    bundle = build_scene(res.scene, lights_emit=False, albedo_scale=0.0)
     r = DigicamRenderer(bundle, cam, lights, dcfg.sampling, dcfg.psf)
     print(f"setup (scene + ray grid) {time.perf_counter() - t0:.2f} s")
     R = Rotation.from_euler("y", -4, degrees=True) * Rotation.from_matrix(np.diag([-1.0, -1, 1]))
@@ -136,7 +135,7 @@ def main() -> None:
               "film": {"type": "hdrfilm", "width": cam0.width_px, "height": cam0.height_px,
                        "rfilter": {"type": "box"}, "pixel_format": "luminance"},
               "sampler": {"type": "stratified", "sample_count": args.spp}}
-    ref_bundle = build_scene(mesh, doc, lights_emit=True, albedo_scale=0.0, extra_objects={"cam": sensor})
+    ref_bundle = build_scene(SceneModel.from_target(res.mesh, doc), lights_emit=True, albedo_scale=0.0, extra_objects={"cam": sensor})
     integ = mi.load_dict({"type": "direct"})
     r0 = DigicamRenderer(bundle, cam0, lights, dcfg.sampling, dcfg.psf)
     lt = r0.light_truth(Rm[0], tm[0])

@@ -29,7 +29,7 @@ def main() -> None:
     from hdtsim.lidarsim.beam import beam_layout, subray_directions_l
     from hdtsim.lidarsim.pattern import frame_period_s, scan_pulses
     from hdtsim.lidarsim.scan import simulate_scan
-    from hdtsim.lidarsim.simulate import lidar_pose_fn, load_geometry, scan_into_run, scan_window
+    from hdtsim.lidarsim.simulate import lidar_pose_fn, scan_into_run, scan_window, scene_geometry
     from hdtsim.sled.alignment import exact_alignment
     from hdtsim.sled.trajectory import build_trajectory
     from hdtsim.targets.build import build_target_into_run
@@ -43,7 +43,7 @@ def main() -> None:
     align = exact_alignment(sc.sled)
     fn = lidar_pose_fn(traj, align)
     w0, w1 = scan_window(sc.lidar, traj)
-    geoms = {m: load_geometry(run, m) for m in ("analytic", "mesh")}
+    geoms = {m: scene_geometry(tres.scene, m) for m in ("analytic", "mesh")}
     n_frames = 2 if quick else 4
     fp = frame_period_s(sc.lidar.scan)
     # the frames from the middle of the window (target and ground both in view)
@@ -123,7 +123,7 @@ def main() -> None:
     if not quick:
         for _ in range(2):
             t0 = time.perf_counter()
-            lr, info = scan_into_run(sc, run)
+            lr, info = scan_into_run(sc.lidar, run, tres.scene, traj, align, sc.seed)
             dt = time.perf_counter() - t0
             print(f"whole hdt1b LIDAR record, N = {info['subrays_per_pulse']}: {dt:.2f} s (budget 30 s) — "
                   f"{info['pulses']} pulses, {info['subrays']} sub-rays, {info['returns']} returns, "

@@ -51,20 +51,17 @@ def main() -> None:
 
         sc = load_scenario(scenario)
         run = RunDir(Path(tmp) / "run").create()
-        ctx: dict = {}
+        ctx = runner.RunContext(sc, run)
         print(f"machine: {platform.machine()}, {os.cpu_count()} cores; scenario {scenario}")
         print(f"{'stage':10s} {'wall s':>8s} {'cpu s':>8s} {'peak RSS MiB':>13s}")
         total_wall = total_cpu = 0.0
-        timings: dict[str, float] = {}
-        extra: dict = {}
         for st in runner.STAGES:
-            ctx["_timings_s"], ctx["_extra"] = dict(timings), dict(extra)
             c0 = time.process_time()
             t0 = time.perf_counter()
             with RssSampler() as rss:
-                extra.update(st.fn(sc, run, ctx) or {})
+                ctx.extra.update(st.fn(ctx) or {})
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-            timings[st.name] = wall
+            ctx.timings_s[st.name] = wall
             total_wall += wall
             total_cpu += cpu
             print(f"{st.name:10s} {wall:8.1f} {cpu:8.1f} {rss.peak / 2**20:13.0f}")

@@ -195,21 +195,18 @@ def scan(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out", hel
          las: bool = typer.Option(False, "--las", help="Also write sensors/lidar.las (whole run, LIDAR frame).")) -> None:
     """Scan the target with the LIDAR from the exact sled trajectory: sensors/lidar.parquet,
     truth/lidar_truth.parquet (+ lidar_returns_truth, lidar_truth_parts)."""
-    from hdtsim.core.rundir import RunDir
-    from hdtsim.lidarsim.simulate import scan_into_run
+    from hdtsim.campaign.runner import run_scenario
 
     sc = load(scenario, set_, seed)
-    run = RunDir(out)
     t0 = time.perf_counter()
-    lr, info = scan_into_run(sc, run, use_cache=not no_cache)
+    res = run_scenario(sc, out, stages=["scan"], use_cache=not no_cache, manifest_stage="scan")
+    run, info = res.run, res.extra["lidar"]
     if las:
         from hdtsim.lidarsim.io import write_las
 
-        write_las(run.sensors / "lidar.las", lr.record.returns)
-    run.write_manifest(config=sc.to_dict(), seed=sc.seed, stage="scan",
-                       timings_s={"scan": time.perf_counter() - t0,
-                                  **{f"lidar.{k}": v for k, v in info["timings_s"].items()}},
-                       extra={"lidar": info})
+        write_las(run.sensors / "lidar.las", res.context["lidar"].record.returns)
+        run.write_manifest(config=sc.to_dict(), seed=sc.seed, stage="scan", timings_s=res.timings_s,
+                           extra={"stages_run": ["target", "scan"], **res.extra})
     typer.echo(f"lidar: {info['pulses']} pulses x {info['subrays_per_pulse']} sub-rays, {info['returns']} returns, "
                f"{info['frames']} frames, {info['scans_of_target']} scans of the target "
                f"({time.perf_counter() - t0:.2f} s)")
@@ -222,21 +219,17 @@ def digicam(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out", 
             no_cache: bool = typer.Option(False, "--no-cache", help="Rebuild the target even if cached.")) -> None:
     """Build the target, simulate the sled and render the digicam: sensors/digicam/ (frames, calibration
     views, frames.parquet) and truth/digicam_truth.parquet."""
-    from hdtsim.core.rundir import RunDir
-    from hdtsim.render.digicam_simulate import run_digicam
+    from hdtsim.campaign.runner import run_scenario
 
     sc = load(scenario, set_, seed)
-    run = RunDir(out)
     t0 = time.perf_counter()
-    res = run_digicam(sc, run, use_cache=not no_cache)
+    res = run_scenario(sc, out, stages=["digicam"], use_cache=not no_cache, manifest_stage="digicam")
+    dres = res.context["digicam"]
     total = time.perf_counter() - t0
-    run.write_manifest(config=sc.to_dict(), seed=sc.seed, stage="digicam",
-                       timings_s={**res.seconds, "digicam_total": total},
-                       extra={"digicam": {"n_frames": res.n_frames, "led_frame": res.led_frame, **res.stats}})
-    fr = res.seconds.get("digicam.frames", 0.0)
-    typer.echo(f"digicam: {res.n_frames} frames ({fr:.1f} s, {res.n_frames / max(fr, 1e-9):.1f} frames/s), "
-               f"LED frame {res.led_frame}, up to {res.stats['subframes_max']} motion-blur sub-frames; {total:.1f} s in all")
-    typer.echo(f"wrote {run.root}")
+    fr = dres.seconds.get("digicam.frames", 0.0)
+    typer.echo(f"digicam: {dres.n_frames} frames ({fr:.1f} s, {dres.n_frames / max(fr, 1e-9):.1f} frames/s), "
+               f"LED frame {dres.led_frame}, up to {dres.stats['subframes_max']} motion-blur sub-frames; {total:.1f} s in all")
+    typer.echo(f"wrote {res.run.root}")
 
 
 def _pipeline_config(run_root: Path, scenario: Optional[str], overrides: Optional[List[str]]):

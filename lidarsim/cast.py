@@ -16,7 +16,6 @@ import numpy as np
 
 from hdtsim.render.scene import SceneBundle
 from hdtsim.render.variant import mitsuba
-from hdtsim.targets.meshdata import TriMesh
 
 
 def mi_dr():
@@ -66,12 +65,13 @@ class SceneGeometry:
     face_normal: np.ndarray  # (F, 3) unit normal
 
     @staticmethod
-    def build(bundle: SceneBundle, mesh: TriMesh, target_doc: dict[str, Any]) -> "SceneGeometry":
-        parts = {p["id"]: p for p in target_doc["parts"]}
-        hemi = {f"hemisphere_{h['id']}": h for h in target_doc["hemispheres"]}
-        light = {f"light_{lt['id']}": lt for lt in target_doc["lights"]}
-        order = np.argsort(mesh.part_id, kind="stable")  # as render.scene.build_scene
-        pid_sorted = mesh.part_id[order]
+    def build(bundle: SceneBundle) -> "SceneGeometry":
+        """The float64 view of the bundle's scene model (core.scene_model), shape by shape in the
+        bundle's Mitsuba shape order: the same parts, spheres and ground as the Mitsuba view."""
+        model = bundle.model
+        if model is None:
+            raise ValueError("SceneGeometry.build needs a SceneBundle made from a SceneModel (render.scene.build_scene)")
+        by_id = model.part_by_id
         S = len(bundle.shape_part_id)
         kind = np.zeros(S, np.int8)
         cen, rad = np.zeros((S, 3)), np.zeros(S)
@@ -80,26 +80,21 @@ class SceneGeometry:
         tri_lists, n_tri = [], 0
         for k, pid in enumerate(bundle.shape_part_id):
             pid = int(pid)
-            kd = bundle.part_kind.get(pid)
             offs[k] = n_tri
-            if kd == "ground":
+            if model.ground is not None and pid == model.ground.part_id:
                 kind[k] = KIND_PLANE
-                pn[k] = (0.0, 1.0, 0.0)
-                pd[k] = 1e-3  # render.scene puts the ground at MRF y = -1 mm
-            elif bundle.hemisphere_mode == "analytic" and kd in ("hemisphere", "light"):
+                pn[k] = model.ground.normal
+                pd[k] = model.ground.d_m
+            elif pid in by_id and by_id[pid].analytic(bundle.hemisphere_mode):
                 kind[k] = KIND_SPHERE
-                name = parts[pid]["name"]
-                if kd == "hemisphere":
-                    cen[k], rad[k] = hemi[name]["center_mrf_m"], hemi[name]["radius_m"]
-                else:
-                    cen[k], rad[k] = light[name]["position_mrf_m"], light[name]["radius_m"]
-            elif pid in parts:
-                lo, hi = np.searchsorted(pid_sorted, [pid, pid + 1])
-                tri = order[lo:hi]
+                cen[k], rad[k] = by_id[pid].sphere_center_mrf_m, by_id[pid].sphere_radius_m
+            elif pid in by_id:
+                tri = by_id[pid].triangles
                 kind[k] = KIND_MESH
                 tri_lists.append(tri)
                 n_tri += len(tri)
         tris = np.concatenate(tri_lists) if tri_lists else np.zeros(0, np.int64)
+        mesh = model.mesh
         f = mesh.faces[tris]
         v = np.asarray(mesh.vertices_m, float)
         v0, v1, v2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]

@@ -1,8 +1,8 @@
-"""Orchestration of one LIDAR run: target -> scene -> sled trajectory -> scan -> files.
+"""One LIDAR run: the scene model's LIDAR views -> scan over the sled's exact motion -> files.
 
-The trajectory is the sled's exact one, rebuilt from the run seed's `sled.trajectory` stream exactly
-as `sled.simulate.simulate_sled` builds it (so `hdtsim simulate` and `hdtsim scan` on one run agree),
-and the LIDAR pose is `sled.alignment.sensor_pose(traj, exact_alignment, "lidar", t)` per pulse.
+The runner (campaign.runner) holds the run's scene model, exact trajectory and bench alignment and
+hands them in; nothing here rebuilds the target or the trajectory. The LIDAR pose is
+`sled.alignment.sensor_pose(traj, exact_alignment, "lidar", t)` per pulse.
 """
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from hdtsim.core.rundir import RunDir
+from hdtsim.core.scene_model import SceneModel
 from hdtsim.lidarsim.cast import SceneGeometry
 from hdtsim.lidarsim.config import LidarConfig
 from hdtsim.lidarsim.io import write_lidar_record
@@ -33,28 +34,22 @@ class LidarRun:
     seconds: dict[str, float]
 
 
-_GEOMETRY_CACHE: dict[tuple[str, str], SceneGeometry] = {}
+_GEOMETRY_CACHE: dict[tuple, SceneGeometry] = {}
 _GEOMETRY_CACHE_SIZE = 2
 
 
-def load_geometry(run: RunDir, hemisphere_mode: str = "analytic") -> SceneGeometry:
-    """The scene of the run's target. Scenes are cached in the process by the content hash of the
-    target files, so the cases of a campaign that share a target build the Mitsuba scene once per
-    worker (a scene is read-only to the LIDAR)."""
-    import hashlib
-
+def scene_geometry(model: SceneModel, hemisphere_mode: str = "analytic") -> SceneGeometry:
+    """The LIDAR's views of the scene model: the Mitsuba scene and its float64 refinement tables.
+    Cached in the process by the target build's key (a model without one: by identity), so the
+    cases of a campaign that share a target build the Mitsuba scene once per worker (a scene is
+    read-only to the LIDAR)."""
     from hdtsim.render.scene import build_scene
-    from hdtsim.targets.io import read_ply, read_target_json
 
-    json_bytes = (run.truth / "target.json").read_bytes()
-    ply_bytes = (run.truth / "target.ply").read_bytes()
-    key = (hashlib.sha256(json_bytes + ply_bytes).hexdigest(), hemisphere_mode)
-    if key in _GEOMETRY_CACHE:
-        return _GEOMETRY_CACHE[key]
-    _, doc = read_target_json(run.truth / "target.json")
-    mesh = read_ply(run.truth / "target.ply")
-    bundle = build_scene(mesh, doc, hemisphere_mode=hemisphere_mode)
-    geom = SceneGeometry.build(bundle, mesh, doc)
+    key = (model.key or id(model), hemisphere_mode)
+    hit = _GEOMETRY_CACHE.get(key)
+    if hit is not None and (model.key or hit.bundle.model is model):
+        return hit
+    geom = SceneGeometry.build(build_scene(model, hemisphere_mode=hemisphere_mode))
     while len(_GEOMETRY_CACHE) >= _GEOMETRY_CACHE_SIZE:
         _GEOMETRY_CACHE.pop(next(iter(_GEOMETRY_CACHE)))
     _GEOMETRY_CACHE[key] = geom
@@ -127,25 +122,20 @@ def simulate_lidar(cfg: LidarConfig, geometry: SceneGeometry, traj, alignment, s
     return LidarRun(rec, geometry, traj, alignment, pose_fn, (w0, w1), n, per_frame, secs)
 
 
-def scan_into_run(scenario, run: RunDir, use_cache: bool = True, target=None,
-                  sled_run=None) -> tuple[LidarRun, dict[str, Any]]:
-    """Build the target (cached), the exact sled trajectory, scan, write the tables; returns the run and
-    the manifest's `lidar` entry. `target`/`sled_run`: what earlier stages of the run computed
-    (sled.simulate.exact_motion). The caller writes the manifest last."""
-    from hdtsim.sled.simulate import exact_motion
-
-    sc = scenario
-    cfg: LidarConfig = sc.lidar
+def scan_into_run(cfg: LidarConfig, run: RunDir, model: SceneModel, traj, alignment,
+                  seed: int) -> tuple[LidarRun, dict[str, Any]]:
+    """Scan the scene model from the sled's exact trajectory and bench alignment (what the runner
+    holds for the run), write the tables; returns the run and the manifest's `lidar` entry. The
+    caller writes the manifest last."""
     secs: dict[str, float] = {}
-    tres, traj, alignment, secs["target"], secs["trajectory"] = exact_motion(sc, run, use_cache, target, sled_run)
     t0 = time.perf_counter()
-    geometry = load_geometry(run, cfg.hemisphere_mode)
+    geometry = scene_geometry(model, cfg.hemisphere_mode)
     secs["scene"] = time.perf_counter() - t0
-    lr = simulate_lidar(cfg, geometry, traj, alignment, sc.seed)
+    lr = simulate_lidar(cfg, geometry, traj, alignment, seed)
     secs.update(lr.seconds)
     t0 = time.perf_counter()
     files = write_lidar_record(run, lr.record, metadata={"lidar_frame": "L: boresight +z, +y up, +x left",
-                                                         "seed": str(sc.seed)})
+                                                         "seed": str(seed)})
     secs["write"] = time.perf_counter() - t0
     st = lr.record.stats
     info = {
@@ -158,7 +148,7 @@ def scan_into_run(scenario, run: RunDir, use_cache: bool = True, target=None,
         "target_returns_by_frame": lr.target_returns_by_frame,
         "hemisphere_mode": cfg.hemisphere_mode,
         "beam_truncated_energy_fraction": 1.0 - lr.record.layout.enclosed_fraction,
-        "files": files, "target_key": tres.key,
+        "files": files, "target_key": model.key,
         "timings_s": {k: round(v, 4) for k, v in {**secs, **{k: v for k, v in st.items() if k.endswith("_s")}}.items()},
     }
     return lr, info

@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from hdtsim.core.digicam_schema import FRAME_NAME
 from hdtsim.core.rundir import RunDir
+from hdtsim.core.scene_model import SceneModel
 from hdtsim.core.seeds import seed_sequence, stream
 from hdtsim.render import digicam_io as dio
 from hdtsim.render import exposure as ex
@@ -85,7 +86,7 @@ def render_frame(renderer: DigicamRenderer, dcfg, poses: PoseFn, t_start: float,
     return img, e, n_sub, lit
 
 
-def simulate_digicam(run: RunDir, dcfg, target_truth, target_doc: dict, mesh, poses: PoseFn,
+def simulate_digicam(run: RunDir, dcfg, target_truth, model: SceneModel, poses: PoseFn,
                      t_range_s: tuple[float, float], led_t_s: float, seed: int,
                      lights: LightTable | None = None, wall_z_m: float | None = None,
                      camera: CameraModel | None = None, T_bench_cam=None) -> DigicamResult:
@@ -96,7 +97,7 @@ def simulate_digicam(run: RunDir, dcfg, target_truth, target_doc: dict, mesh, po
     t0 = time.perf_counter()
     cam = camera or CameraModel.from_config(dcfg.camera)
     lights = lights or light_table(target_truth)
-    bundle = build_scene(mesh, target_doc, hemisphere_mode="analytic", lights_emit=False, albedo_scale=0.0)
+    bundle = build_scene(model, hemisphere_mode="analytic", lights_emit=False, albedo_scale=0.0)
     renderer = DigicamRenderer(bundle, cam, lights, dcfg.sampling, dcfg.psf)
     secs["setup"] = time.perf_counter() - t0
 
@@ -206,29 +207,13 @@ def sled_pose_fn(traj, alignment) -> PoseFn:
     return poses
 
 
-def led_time_s(scenario, traj, run: RunDir | None = None) -> float:
-    """The LED activation time: from the run's sensors/timing.json when the sled stage wrote one,
-    else as sled.simulate sets it (instruments.timing.led_time_s, or 1 s before the window opens)."""
-    import json
-
-    if run is not None and (run.sensors / "timing.json").exists():
-        return float(json.loads((run.sensors / "timing.json").read_text())["led_activation_t_s"])
-    led = scenario.instruments.timing.led_time_s
-    return float(led) if led is not None else float(traj.events["window_start"] - 1.0)
-
-
-def run_digicam(scenario, run: RunDir, use_cache: bool = True, target=None, sled_run=None) -> DigicamResult:
-    """The `hdtsim digicam` stage: the target (cached build), the sled's exact trajectory and bench
-    alignment (sled.simulate.exact_motion: reused from earlier stages of the run when given, else
-    built with the same seed streams as sled.simulate, so the poses are those of `hdtsim simulate`),
-    then the digicam. The manifest is the caller's."""
-    from hdtsim.sled.simulate import exact_motion
-    from hdtsim.targets.io import read_ply
-
-    tres, traj, alignment, t_target, t_sled = exact_motion(scenario, run, use_cache, target, sled_run)
-    mesh = read_ply(run.truth / "target.ply")
-    res = simulate_digicam(run, scenario.digicam, tres.truth, tres.document, mesh, sled_pose_fn(traj, alignment),
-                           (traj.t_start_s, traj.t_end_s), led_time_s(scenario, traj, run), scenario.seed,
-                           lights=light_table(tres.truth, scenario.target), T_bench_cam=alignment.T_bench_digicam)
-    res.seconds = {"target": t_target, "sled_trajectory": t_sled, **{f"digicam.{k}": v for k, v in res.seconds.items()}}
+def run_digicam(dcfg, run: RunDir, model: SceneModel, target_truth, lights: LightTable, traj, alignment,
+                led_t_s: float, seed: int) -> DigicamResult:
+    """The digicam stage over what the runner holds for the run: the scene model, the target's
+    analytic truth and lights, the sled's exact trajectory and bench alignment, and the LED
+    activation time (sensors/timing.json's). The manifest is the caller's."""
+    res = simulate_digicam(run, dcfg, target_truth, model, sled_pose_fn(traj, alignment),
+                           (traj.t_start_s, traj.t_end_s), led_t_s, seed, lights=lights,
+                           T_bench_cam=alignment.T_bench_digicam)
+    res.seconds = {f"digicam.{k}": v for k, v in res.seconds.items()}
     return res

@@ -64,26 +64,25 @@ def profile_facts(traj: Trajectory, z_target_m: float, window_before_m: float) -
     }
 
 
-def exact_motion(scenario, run: RunDir, use_cache: bool = True, target=None, sled_run: "SledRun | None" = None):
-    """(target build, exact trajectory, exact bench alignment) for the optical sensors' simulators.
+@dataclass(frozen=True, eq=False)
+class ExactMotion:
+    """The sled's exact motion: what the optical simulators need of a sled run."""
 
-    Reuses what earlier stages of the same run computed (`target`: a targets.build result,
-    `sled_run`: a SledRun), else builds them: the target from its cache, the trajectory from the same
-    seed stream as `simulate_sled`, so the poses are identical either way. Returns also the seconds
-    spent on each."""
-    from hdtsim.targets.build import build_target_into_run
+    trajectory: Trajectory
+    alignment: "BenchAlignment"
 
-    t0 = time.perf_counter()
-    tres = target if target is not None else build_target_into_run(scenario.target, run, scenario.seed,
-                                                                   use_cache=use_cache)
-    t_target = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    if sled_run is not None:
-        traj, alignment = sled_run.trajectory, sled_run.exact
-    else:
-        traj = build_trajectory(scenario.sled, tres.truth, stream(scenario.seed, "sled.trajectory"))
-        alignment = exact_alignment(scenario.sled)
-    return tres, traj, alignment, t_target, time.perf_counter() - t0
+
+def exact_motion(sled_cfg, target_truth, seed: int) -> ExactMotion:
+    """The exact trajectory and bench alignment alone, from the same seed stream as `simulate_sled`
+    (so the poses are identical to a full sled run's), for runs that scan or render without the
+    non-imaging instruments."""
+    return ExactMotion(build_trajectory(sled_cfg, target_truth, stream(seed, "sled.trajectory")),
+                       exact_alignment(sled_cfg))
+
+
+def led_activation_time_s(timing_cfg, traj: Trajectory) -> float:
+    """The LED activation time: instruments.timing.led_time_s, or 1 s before the window opens."""
+    return timing_cfg.led_time_s if timing_cfg.led_time_s is not None else traj.events["window_start"] - 1.0
 
 
 def simulate_sled(sled_cfg, instruments_cfg, target_truth, seed: int) -> SledRun:
@@ -113,8 +112,7 @@ def simulate_sled(sled_cfg, instruments_cfg, target_truth, seed: int) -> SledRun
     ldm["t_tag_s"] = _jitter(ldm["t_s"], sig, trng)
     qf["t_tag_s"] = _jitter(qf["t_s"], sig, trng)
 
-    ev = traj.events
-    led = ic.timing.led_time_s if ic.timing.led_time_s is not None else ev["window_start"] - 1.0
+    led = led_activation_time_s(ic.timing, traj)
     if not traj.t_start_s <= led <= traj.t_end_s:
         from hdtsim.core.config import ConfigError
 

@@ -14,14 +14,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hdtsim.core.config import content_hash
 import json
 
+from hdtsim.core.config import content_hash
+from hdtsim.core.meshdata import TriMesh
 from hdtsim.core.rundir import RunDir, copy_atomic, write_json_atomic
+from hdtsim.core.scene_model import SceneModel
 from hdtsim.core.seeds import stream
 from hdtsim.targets.config import TargetConfig
-from hdtsim.targets.io import (read_target_json, target_document, write_ply, write_step, write_survey_csv,
-                        write_target_json)
+from hdtsim.targets.io import (read_ply, read_target_json, target_document, write_ply, write_step,
+                               write_survey_csv, write_target_json)
 from hdtsim.targets.survey import survey_target
 from hdtsim.targets.truth import TargetTruth, build_truth
 
@@ -48,6 +50,8 @@ class TargetBuildResult:
     key: str
     seconds: float
     build_timings_s: dict
+    mesh: TriMesh  # truth/target.ply
+    scene: SceneModel  # the backend-free scene model every optical simulator views
 
 
 def build_target_files(cfg: TargetConfig, out_dir: Path) -> dict[str, Any]:
@@ -118,4 +122,7 @@ def build_target_into_run(cfg: TargetConfig, run: RunDir, seed: int, use_cache: 
     write_survey_csv(run.sensors / "survey.csv", survey)
     timings_file = folder / "build_timings.json"
     timings = json.loads(timings_file.read_text()) if timings_file.exists() else {}
-    return TargetBuildResult(truth, doc, cached, target_key(cfg), time.perf_counter() - t0, timings)
+    mesh = read_ply(run.truth / "target.ply")
+    key = target_key(cfg)
+    scene = SceneModel.from_target(mesh, doc, key=key)
+    return TargetBuildResult(truth, doc, cached, key, time.perf_counter() - t0, timings, mesh, scene)

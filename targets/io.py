@@ -17,7 +17,7 @@ import numpy as np
 
 from hdtsim.core.survey import read_survey_csv, survey_csv_text, write_survey_csv  # noqa: F401
 from hdtsim.core.rundir import atomic_path, write_bytes_atomic, write_json_atomic, write_text_atomic
-from hdtsim.targets.meshdata import TriMesh
+from hdtsim.core.meshdata import TriMesh
 from hdtsim.targets.truth import Plane, TargetTruth
 
 TARGET_JSON_VERSION = 1

@@ -22,7 +22,7 @@ from OCP.TopLoc import TopLoc_Location
 from OCP.TopoDS import TopoDS
 
 from hdtsim.targets.cad import Part
-from hdtsim.targets.meshdata import TriMesh
+from hdtsim.core.meshdata import TriMesh
 
 
 @dataclass(frozen=True)

@@ -51,9 +51,11 @@ def small_run_dir() -> Path:
 @functools.lru_cache(maxsize=2)
 def small_geometry(mode: str = "analytic"):
     from hdtsim.core.rundir import RunDir
-    from hdtsim.lidarsim.simulate import load_geometry
+    from hdtsim.lidarsim.simulate import scene_geometry
+    from hdtsim.targets.build import build_target_into_run
 
-    return load_geometry(RunDir(small_run_dir()), mode)
+    sc = small_sections()
+    return scene_geometry(build_target_into_run(sc.target, RunDir(small_run_dir()), sc.seed).scene, mode)
 
 
 @functools.lru_cache(maxsize=1)

@@ -38,7 +38,7 @@ def _setup(small, scale=0.5, **cfg):
     tcfg, res, mesh = small
     dcfg = DigicamConfig.model_validate(cfg)
     cam = CameraModel.from_config(dcfg.camera).scaled(scale)
-    bundle = build_scene(mesh, res.document, lights_emit=False, albedo_scale=0.0)
+    bundle = build_scene(res.scene, lights_emit=False, albedo_scale=0.0)
     r = DigicamRenderer(bundle, cam, light_table(res.truth, tcfg), dcfg.sampling, dcfg.psf)
     return dcfg, cam, r
 
@@ -124,7 +124,7 @@ def test_sequence_files_and_truth(small, tmp_path):
                                          "sequence": {"frames_before_led": 2, "max_frames": 6},
                                          "calibration": {"n_views": 2}})
     run = RunDir(tmp_path / "run").create()
-    out = simulate_digicam(run, dcfg, res.truth, res.document, mesh, straight_poses(), (0.0, 1.0), 0.1, seed=3,
+    out = simulate_digicam(run, dcfg, res.truth, res.scene, straight_poses(), (0.0, 1.0), 0.1, seed=3,
                            lights=light_table(res.truth, tcfg))
     assert out.n_frames == 6 and out.led_frame in (2, 3)
     frames = read_frames_table(run)

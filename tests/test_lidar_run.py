@@ -108,16 +108,15 @@ def test_scene_cached_per_process_by_target_content(tmp_path):
 
     from hdtsim.campaign.scenario import load_scenario
     from hdtsim.core.rundir import RunDir
-    from hdtsim.lidarsim.simulate import load_geometry
+    from hdtsim.lidarsim.simulate import scene_geometry
     from hdtsim.targets.build import build_target_into_run
 
     sc = load_scenario("small")
-    a, b = RunDir(tmp_path / "a"), RunDir(tmp_path / "b")
-    build_target_into_run(sc.target, a, 1)
-    build_target_into_run(sc.target, b, 2)
-    assert load_geometry(a) is load_geometry(b)
-    assert load_geometry(a, "mesh") is not load_geometry(a)
-    c = RunDir(tmp_path / "c")
-    build_target_into_run(load_scenario("small", ["target.hemispheres.0.radius_m=0.9"]).target, c, 1)
-    assert load_geometry(c) is not load_geometry(a)
+    a = build_target_into_run(sc.target, RunDir(tmp_path / "a"), 1).scene
+    b = build_target_into_run(sc.target, RunDir(tmp_path / "b"), 2).scene
+    assert a is not b and scene_geometry(a) is scene_geometry(b)
+    assert scene_geometry(a, "mesh") is not scene_geometry(a)
+    c = build_target_into_run(load_scenario("small", ["target.hemispheres.0.radius_m=0.9"]).target,
+                              RunDir(tmp_path / "c"), 1).scene
+    assert scene_geometry(c) is not scene_geometry(a)
     shutil.rmtree(tmp_path)
