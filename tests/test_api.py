@@ -81,3 +81,30 @@ def test_public_functions_are_typed():
         sig = inspect.signature(fn)
         assert sig.return_annotation is not inspect.Signature.empty, name
         assert all(p.annotation is not inspect.Parameter.empty for p in sig.parameters.values()), name
+
+
+@pytest.mark.slow
+def test_wheel_installs_one_top_level_package(tmp_path):
+    """`pip install .` puts one name into site-packages: hdtsim (with the scenarios and py.typed)."""
+    import glob
+    import venv
+
+    whl = tmp_path / "whl"
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w",
+                        str(whl), str(ROOT)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    env_dir = tmp_path / "venv"
+    venv.create(env_dir, with_pip=True)
+    py = env_dir / "bin" / "python"
+    wheel = glob.glob(str(whl / "hdtsim-*.whl"))[0]
+    r = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--no-index", wheel],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    site = Path(glob.glob(str(env_dir / "lib" / "python*" / "site-packages"))[0])
+    ours = sorted(p.name for p in site.iterdir() if p.name.startswith("hdtsim") or p.name in (
+        "core", "targets", "sled", "render", "lidarsim", "pipeline", "validation", "campaign"))
+    assert ours[0] == "hdtsim" and all(n.startswith("hdtsim") for n in ours), ours
+    for sub in ("core", "targets", "sled", "render", "lidarsim", "pipeline", "validation", "campaign"):
+        assert (site / "hdtsim" / sub / "__init__.py").exists(), sub
+    assert (site / "hdtsim" / "campaign" / "scenarios" / "hdt1b.yaml").exists()
+    assert (site / "hdtsim" / "py.typed").exists()
