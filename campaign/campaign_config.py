@@ -29,7 +29,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional, Union
 
-import yaml
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from hdtsim.core.config import ConfigError, FieldError, StrictModel, format_validation_error
@@ -163,10 +162,9 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, Path]:
     path = Path(path)
     if not path.exists():
         raise ConfigError([("<campaign>", f"{str(path)!r}: no such campaign file")])
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError([("<file>", f"not valid YAML: {exc}")], source=str(path)) from None
+    from hdtsim.campaign.scenario import read_yaml_file
+
+    raw = read_yaml_file(path, "campaign")
     if not isinstance(raw, dict):
         raise ConfigError([("<root>", "a campaign file must hold a mapping")], source=str(path))
     try:

@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Optional
 
-import yaml
 from pydantic import Field, ValidationError
 
 from hdtsim.campaign.results import RESULTS, read_results
@@ -76,7 +75,11 @@ def load_tolerances(path: Optional[Path | str]) -> Tolerances:
     path = Path(path)
     if not path.exists():
         raise ConfigError([("<tolerances>", f"{str(path)!r}: no such file")])
-    raw = yaml.safe_load(path.read_text()) or {}
+    from hdtsim.campaign.scenario import read_yaml_file
+
+    raw = read_yaml_file(path, "tolerances") or {}
+    if not isinstance(raw, dict):
+        raise ConfigError([("<root>", "a tolerances file must hold a mapping")], source=str(path))
     try:
         return Tolerances.model_validate(raw)
     except ValidationError as exc:

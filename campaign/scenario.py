@@ -14,6 +14,7 @@ import yaml
 from pydantic import Field, ValidationError
 
 from hdtsim.core.config import ConfigError, StrictModel, content_hash, format_validation_error
+from hdtsim.core.yamlio import YamlError, load_yaml
 from hdtsim.lidarsim.config import LidarConfig
 from hdtsim.pipeline.config import PipelineConfig
 from hdtsim.render.config import DigicamConfig
@@ -25,7 +26,7 @@ from hdtsim.validation.config import ValidationConfig
 class Scenario(StrictModel):
     name: str = "custom"
     description: str = ""
-    seed: Annotated[int, Field(ge=0)] = 0
+    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0
     target: TargetConfig = TargetConfig()
     sled: SledConfig = SledConfig()
     instruments: InstrumentsConfig = InstrumentsConfig()
@@ -55,7 +56,19 @@ def builtin_description(name: str) -> str:
 
 def _read_builtin(name: str) -> dict[str, Any]:
     text = (resources.files("hdtsim.campaign") / "scenarios" / f"{name}.yaml").read_text()
-    return yaml.safe_load(text) or {}
+    return load_yaml(text, f"built-in scenario {name!r}") or {}
+
+
+def read_yaml_file(path: Path, what: str = "scenario") -> Any:
+    """A YAML file's document within core.yamlio's limits; ConfigError naming the file otherwise."""
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError([("<file>", f"cannot read: {exc.strerror or exc}")], source=str(path)) from None
+    try:
+        return load_yaml(data, "")
+    except YamlError as exc:
+        raise ConfigError([("<file>", exc.reason)], source=str(path)) from None
 
 
 def load_raw(scenario: str | Path) -> tuple[dict[str, Any], str]:
@@ -64,13 +77,10 @@ def load_raw(scenario: str | Path) -> tuple[dict[str, Any], str]:
     if s in builtin_names():
         return _read_builtin(s), f"built-in scenario {s!r}"
     path = Path(s)
-    if not path.exists():
+    if not path.is_file():
         raise ConfigError([("<scenario>", f"{s!r} is neither a built-in scenario ({', '.join(builtin_names())}) "
                                           "nor an existing YAML file")])
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError([("<file>", f"not valid YAML: {exc}")], source=str(path)) from None
+    raw = read_yaml_file(path)
     if raw is None:
         raw = {}
     if not isinstance(raw, dict):
@@ -78,23 +88,92 @@ def load_raw(scenario: str | Path) -> tuple[dict[str, Any], str]:
     return raw, str(path)
 
 
-def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
-    """Apply `a.b.c=value` overrides (list items by index: `target.boards.0.width_m=3`)."""
+def _unwrap(tp: Any) -> list[Any]:
+    """The candidate types of an annotation (Optional/Union/Annotated unwrapped)."""
+    import typing
+
+    origin = typing.get_origin(tp)
+    if origin is typing.Annotated:
+        return _unwrap(typing.get_args(tp)[0])
+    if origin is typing.Union or (origin is not None and getattr(origin, "__name__", "") == "UnionType"):
+        out: list[Any] = []
+        for a in typing.get_args(tp):
+            if a is not type(None):
+                out.extend(_unwrap(a))
+        return out
+    import types
+
+    if isinstance(tp, types.UnionType):
+        return [x for a in tp.__args__ if a is not type(None) for x in _unwrap(a)]
+    return [tp]
+
+
+def override_path_error(parts: list[str], model: Any = None) -> str | None:
+    """Why a dotted override path is not a field of the scenario schema (None when it is): every
+    part must be a field of its section, an index into a list, or a key of a mapping."""
+    import typing
+
+    from pydantic import BaseModel
+
+    types_ = [model or Scenario]
+    for i, part in enumerate(parts):
+        here = ".".join(parts[:i]) or "<root>"
+        nxt: list[Any] = []
+        for tp in types_:
+            origin = typing.get_origin(tp)
+            if tp is Any or tp is object:
+                return None  # free-form (e.g. a plug-in's params): anything below is the user's
+            if isinstance(tp, type) and issubclass(tp, BaseModel):
+                if part in tp.model_fields:
+                    nxt.extend(_unwrap(tp.model_fields[part].annotation))
+            elif origin in (list, tuple) or tp in (list, tuple):
+                if part.isdigit():
+                    args = [a for a in typing.get_args(tp) if a is not Ellipsis]
+                    nxt.extend(x for a in (args or [Any]) for x in _unwrap(a))
+            elif origin is dict or tp is dict:
+                args = typing.get_args(tp)
+                nxt.extend(_unwrap(args[1]) if len(args) == 2 else [Any])
+        if not nxt:
+            models = [t for t in types_ if isinstance(t, type) and issubclass(t, BaseModel)]
+            if models:
+                fields = sorted({f for m in models for f in m.model_fields})
+                return f"unknown key: {here} has no field {part!r} (fields: {', '.join(fields)})"
+            if any(typing.get_origin(t) in (list, tuple) for t in types_):
+                return f"{here} is a list: {part!r} is not an index"
+            return f"{here} is a value, not a section: it has no field {part!r}"
+        types_ = nxt
+    return None
+
+
+def apply_overrides(raw: dict[str, Any], overrides: Iterable[str], check_schema: bool = True) -> dict[str, Any]:
+    """Apply `a.b.c=value` overrides (list items by index: `target.boards.0.width_m=3`). Each path
+    is checked against the scenario schema first (`check_schema`), so a typo or a path through a
+    value is refused naming it, before anything is changed."""
     import copy
 
     out = copy.deepcopy(raw)
     errors: list[tuple[str, str]] = []
     for item in overrides:
-        if "=" not in item:
-            errors.append((item, "an override must look like a.b.c=value"))
+        if not isinstance(item, str) or "=" not in item:
+            errors.append((str(item), "an override must look like a.b.c=value"))
             continue
         key, value_text = item.split("=", 1)
         key = key.strip()
-        try:
-            value = yaml.safe_load(value_text)
-        except yaml.YAMLError:
-            value = value_text
         parts = key.split(".")
+        if not key or any(not p for p in parts):
+            errors.append((key or item, "an override path is dotted field names, e.g. lidar.scan.prf_hz"))
+            continue
+        why = override_path_error(parts) if check_schema else None
+        if why:
+            errors.append((key, why))
+            continue
+        try:
+            value = load_yaml(value_text, "")
+        except YamlError as exc:
+            if "not valid YAML" not in exc.reason:
+                errors.append((key, exc.reason))
+                continue
+            value = value_text
         node: Any = out
         ok = True
         for i, part in enumerate(parts[:-1]):
@@ -105,10 +184,14 @@ def apply_overrides(raw: dict[str, Any], overrides: Iterable[str]) -> dict[str, 
                     ok = False
                     break
                 node = node[int(part)]
-            else:
+            elif isinstance(node, dict):
                 if part not in node or node[part] is None:
                     node[part] = [] if nxt.isdigit() else {}
                 node = node[part]
+            else:
+                errors.append((key, f"{'.'.join(parts[:i]) or '<root>'} is a value, not a section"))
+                ok = False
+                break
         if not ok:
             continue
         last = parts[-1]

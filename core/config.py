@@ -14,9 +14,11 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 
 
 class StrictModel(BaseModel):
-    """Unknown keys are errors (a typo must not pass silently); models are immutable."""
+    """Unknown keys are errors (a typo must not pass silently); NaN and ±inf are refused in every float
+    field (every comparison with NaN is false, so no cross-field check could catch one); models are
+    immutable."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
 
 
 _MARK = "\x1f"  # separates a relative field path from the reason inside a ValueError message
