@@ -299,12 +299,70 @@ app.add_typer(campaign_app, name="campaign")
 app.command("regress")(regress_cmd)
 
 
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """Exceptions that mean bad input (exit 2, one `error:` line), not a bug in hdtsim."""
+    from hdtsim.core.schemas import SchemaError
+    from hdtsim.core.yamlio import YamlError
+
+    out: list[type[BaseException]] = [ConfigError, YamlError, SchemaError, FileNotFoundError, NotADirectoryError,
+                                      IsADirectoryError, PermissionError, FileExistsError]
+    try:
+        from hdtsim.pipeline.plugins import PluginError
+
+        out.append(PluginError)
+    except Exception:  # noqa: BLE001 - the CLI must start even if a plug-in module is broken
+        pass
+    return tuple(out)
+
+
+def crash_report(exc: BaseException) -> Path | None:
+    """Save the traceback of an unexpected error (a bug) with the command line and versions under
+    $HDTSIM_CACHE/crash (default ~/.cache/hdtsim/crash); returns its path (None if it cannot be written)."""
+    import datetime
+    import os
+    import platform
+    import traceback
+
+    from hdtsim import __version__
+
+    root = Path(os.environ.get("HDTSIM_CACHE") or Path.home() / ".cache" / "hdtsim") / "crash"
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    path = root / f"hdtsim-crash-{stamp}-{os.getpid()}.txt"
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        path.write_text(f"hdtsim {__version__}, Python {platform.python_version()}, {platform.platform()}\n"
+                        f"command: {' '.join(sys.argv)}\n\n"
+                        + "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)))
+        return path
+    except OSError:
+        return None
+
+
 def main() -> None:
+    """The `hdtsim` command: every user error is one `error:` line and exit status 2; a bug is a
+    short message and exit status 70 with the traceback saved to a crash report, never printed."""
     try:
         app()
-    except ConfigError as exc:  # raised by a command after loading (e.g. a generator that cannot fit)
-        typer.echo(f"error: {exc}", err=True)
+    except SystemExit:
+        raise
+    except KeyboardInterrupt:
+        typer.echo("error: interrupted", err=True)
+        sys.exit(130)
+    except MemoryError:
+        typer.echo("error: out of memory: reduce the scenario's sizes (pulses, sub-rays, frames, bins)", err=True)
         sys.exit(2)
+    except RecursionError:
+        typer.echo("error: input nested too deeply", err=True)
+        sys.exit(2)
+    except Exception as exc:  # noqa: BLE001 - the last line of defence: no traceback reaches a user
+        if isinstance(exc, _user_errors()):
+            typer.echo(f"error: {exc}", err=True)
+            sys.exit(2)
+        report = crash_report(exc)
+        where = f"; crash report: {report}" if report else ""
+        typer.echo(f"error: internal error ({type(exc).__name__}: {exc}){where}. This is a bug in hdtsim: "
+                   "please report it with the crash report.", err=True)
+        sys.exit(70)
 
 
 if __name__ == "__main__":

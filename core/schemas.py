@@ -94,14 +94,21 @@ def read_table(path: Path | str, schema: TableSchema) -> dict[str, np.ndarray]:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such table ({schema.name})")
-    table = pq.read_table(path)
+    try:
+        table = pq.read_table(path)
+    except (OSError, ValueError, pa.ArrowException) as exc:  # truncated, corrupt, not Parquet
+        raise SchemaError(f"{path}: cannot read the {schema.name!r} table ({type(exc).__name__}: {exc}); "
+                          "the file is damaged or not Parquet") from None
     missing = [n for n in schema.names if n not in table.column_names]
     if missing:
         raise SchemaError(f"{path}: table {schema.name!r} lacks columns {missing}")
     meta = table.schema.metadata or {}
     units_raw = meta.get(b"hdtsim.units")
     if units_raw is not None:
-        units = json.loads(units_raw)
+        try:
+            units = json.loads(units_raw)
+        except ValueError:
+            raise SchemaError(f"{path}: damaged unit metadata (hdtsim.units)") from None
         bad = {n: (units.get(n), schema.column(n).unit) for n in schema.names
                if n in units and units[n] != schema.column(n).unit}
         if bad:
@@ -112,7 +119,10 @@ def read_table(path: Path | str, schema: TableSchema) -> dict[str, np.ndarray]:
         if col.dtype == "str":
             out[col.name] = np.asarray(arr.to_pylist(), dtype=object)
         else:
-            out[col.name] = arr.to_numpy().astype(col.dtype, copy=False)
+            try:
+                out[col.name] = arr.to_numpy().astype(col.dtype, copy=False)
+            except (TypeError, ValueError, pa.ArrowException) as exc:
+                raise SchemaError(f"{path}: column {col.name!r} is not {col.dtype} ({exc})") from None
     return out
 
 
