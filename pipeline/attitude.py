@@ -19,8 +19,8 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
+from hdtsim.core.lens import distort
 from hdtsim.pipeline.config import AttitudeConfig
-from hdtsim.pipeline.plugins import register
 
 
 @dataclass(frozen=True)
@@ -44,11 +44,7 @@ class CameraModel:
         X = np.asarray(X_cam, float)
         x = X[:, 0] / X[:, 2]
         y = X[:, 1] / X[:, 2]
-        k1, k2, p1, p2, k3 = self.dist
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        xd, yd = distort(x, y, self.dist)
         K = self.K
         return np.column_stack([K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[1, 1] * yd + K[1, 2]])
 
@@ -169,7 +165,6 @@ def solve_frame(c_xy: np.ndarray, lights_mrf: np.ndarray, T_mrf: np.ndarray, cam
     return FrameSolution(R, m, rms, int(used.sum()), loops, nfev, True)
 
 
-@register("attitude", "paper")
 def estimate_attitudes(centroids_xy: list[np.ndarray], cam_position_mrf: np.ndarray, lights_mrf: np.ndarray,
                        camera: CameraModel, R_cam_mrf_rest: Rotation,
                        cfg: AttitudeConfig = AttitudeConfig()) -> AttitudeSeries:

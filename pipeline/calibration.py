@@ -46,6 +46,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from hdtsim.core.frames import Pose
+from hdtsim.core.lens import distort
 from hdtsim.pipeline.attitude import CameraModel
 from hdtsim.pipeline.config import CalibrationConfig
 
@@ -252,10 +253,7 @@ def project_points(X_cam: np.ndarray, intr: np.ndarray) -> np.ndarray:
     fx, fy, cx, cy, k1, k2, p1, p2, k3 = intr
     x = X_cam[..., 0] / X_cam[..., 2]
     y = X_cam[..., 1] / X_cam[..., 2]
-    r2 = x * x + y * y
-    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    xd, yd = distort(x, y, (k1, k2, p1, p2, k3))
     return np.stack([fx * xd + cx, fy * yd + cy], axis=-1)
 
 

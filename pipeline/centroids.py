@@ -13,7 +13,6 @@ import cv2
 import numpy as np
 
 from hdtsim.pipeline.config import CentroidConfig
-from hdtsim.pipeline.plugins import register
 
 
 @dataclass(frozen=True)
@@ -27,7 +26,6 @@ class Centroids:
         return len(self.xy_px)
 
 
-@register("centroids", "paper")
 def extract_centroids(image: np.ndarray, cfg: CentroidConfig = CentroidConfig()) -> Centroids:
     """Centroids of the lights in one 8-bit frame (grey or colour: colour is reduced to its max channel)."""
     img = np.asarray(image)

@@ -11,6 +11,8 @@ from typing import Annotated, Any, Literal, Optional
 from pydantic import Field, field_validator, model_validator
 
 from hdtsim.core.config import FieldError, StrictModel
+from hdtsim.pipeline.plugins import PluginError, check_spec
+from hdtsim.pipeline.registry import STAGE_KINDS
 
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -211,9 +213,7 @@ class PipelineConfig(StrictModel):
 
     @model_validator(mode="after")
     def _check(self) -> "PipelineConfig":
-        from hdtsim.pipeline.plugins import PluginError, check_spec
-
-        for kind in ("centroids", "attitude", "navigation", "motion_correction", "hazards", "site"):
+        for kind in STAGE_KINDS:  # checked against the name table: no stage module is imported
             try:
                 check_spec(kind, getattr(self, kind).impl)
             except PluginError as exc:

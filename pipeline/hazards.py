@@ -26,7 +26,6 @@ from scipy import ndimage
 
 from hdtsim.core.geometry import fit_plane
 from hdtsim.pipeline.config import HazardConfig
-from hdtsim.pipeline.plugins import register
 
 SAFE, UNSAFE, UNKNOWN = 0, 1, 2
 
@@ -275,7 +274,6 @@ class HazardMaps:
                 "lander_diameter_m": np.array(self.lander_diameter_m)}
 
 
-@register("hazards", "paper")
 def detect_hazards(points_mrf: np.ndarray, frame: MapFrame, extent: tuple[float, float, float, float],
                    cfg: HazardConfig = HazardConfig()) -> HazardMaps:
     emap = elevation_map(frame.to_map(points_mrf), cfg.bin_m, extent, cfg.height_window_m)

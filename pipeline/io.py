@@ -1,5 +1,6 @@
 """The chain's file I/O: readers of what a real test records (through core/ schemas only) and
-writers of products/. Nothing here reads RUN/truth/.
+writers of products/ (schemas and the trajectory reader in core/products.py). Nothing here reads
+RUN/truth/.
 
 products/traj_<name>.parquet   PRODUCT_TRAJECTORY: t_s, x/y/z_m (t_mrf_bench), qx..qw (R_mrf_bench), v
 products/points_<name>.parquet PRODUCT_POINTS: pulse, t, frame, x/y/z_mrf_m
@@ -12,66 +13,27 @@ products/process.json          what ran, what was skipped and why, per-stage tim
 from __future__ import annotations
 
 import io
-from pathlib import Path
-
-import numpy as np
-from scipy.spatial.transform import Rotation
-
 import json
-from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Iterator
 
 import cv2
+import numpy as np
+from scipy.spatial.transform import Rotation
 
 from hdtsim.core.digicam_schema import (BOARD_FORMAT, BOARD_JSON, CALIBRATION_DIR, DIGICAM_DIR, DIGICAM_FRAMES, VIEWS_FORMAT,
-                                 VIEWS_JSON)
+                                        VIEWS_JSON)
 from hdtsim.core.frames import Pose
 from hdtsim.core.lidar_schema import LIDAR_FILE, LIDAR_SCHEMA
+from hdtsim.core.products import (PRODUCT_ATTITUDE_FRAMES, PRODUCT_POINTS, PRODUCT_TRAJECTORY,  # noqa: F401  (shared with validation)
+                                  read_trajectory)
 from hdtsim.core.rundir import RunDir, write_bytes_atomic, write_json_atomic
-from hdtsim.core.schemas import Column, TableSchema, read_table, read_table_metadata, write_table
-from hdtsim.core.survey import SURVEY_FILE, Survey, read_survey_csv
+from hdtsim.core.schemas import read_table, read_table_metadata, write_table
 from hdtsim.core.sensors import IMU_SCHEMA, LDM_SCHEMA, AlignmentRecord, SledSurvey, read_alignment, read_sled_survey, read_timing
+from hdtsim.core.survey import SURVEY_FILE, Survey, read_survey_csv
+from hdtsim.core.trajectory import EstimatedTrajectory
 from hdtsim.pipeline.hazards import HazardMaps
 from hdtsim.pipeline.site import SiteResult
-from hdtsim.pipeline.trajectory import EstimatedTrajectory
-
-PRODUCT_TRAJECTORY = TableSchema(
-    "product_trajectory",
-    (Column("t_s", "float64", "s", "test time"),
-     Column("x_m", "float64", "m", "t_mrf_bench x"), Column("y_m", "float64", "m", "t_mrf_bench y"),
-     Column("z_m", "float64", "m", "t_mrf_bench z"),
-     Column("qx", "float64", "1", "R_mrf_bench quaternion (scalar last)"), Column("qy", "float64", "1"),
-     Column("qz", "float64", "1"), Column("qw", "float64", "1"),
-     Column("vx_m_s", "float64", "m/s", "bench velocity in the MRF (spline derivative)"),
-     Column("vy_m_s", "float64", "m/s"), Column("vz_m_s", "float64", "m/s")),
-    "An estimated bench trajectory (pipeline product)")
-
-PRODUCT_POINTS = TableSchema(
-    "product_points",
-    (Column("pulse", "int64", "1"), Column("t", "float64", "s", "fire time"), Column("frame", "int32", "1"),
-     Column("x_mrf_m", "float64", "m", "motion-corrected sample"), Column("y_mrf_m", "float64", "m"),
-     Column("z_mrf_m", "float64", "m")),
-    "Motion-corrected LIDAR samples in the MRF (pipeline product)")
-
-
-PRODUCT_ATTITUDE_FRAMES = TableSchema(
-    "product_attitude_frames",
-    (Column("frame_index", "int64", "1", "digicam frame number (frames.parquet)"),
-     Column("t_s", "float64", "s", "frame time: t_LED + (k - k_LED) / fps (NaN before the LED frame)"),
-     Column("solved", "bool", "", "attitude solved (else NaN quaternion; see reason)"),
-     Column("qx", "float64", "1", "R_mrf_bench quaternion (scalar last) from this frame"),
-     Column("qy", "float64", "1"), Column("qz", "float64", "1"), Column("qw", "float64", "1"),
-     Column("cam_x_m", "float64", "m", "camera position t_mrf_cam used (from the LDM)"),
-     Column("cam_y_m", "float64", "m"), Column("cam_z_m", "float64", "m"),
-     Column("rms_px", "float64", "px", "residual RMS of the final fit"),
-     Column("n_centroids", "int32", "1", "light centroids extracted"),
-     Column("n_lights", "int32", "1", "centroids matched to surveyed lights and used"),
-     Column("loops", "int32", "1", "correspondence / LM loops"),
-     Column("nfev", "int32", "1", "least-squares function evaluations"),
-     Column("led", "bool", "", "the LED is recorded in this frame"),
-     Column("reason", "str", "", "why a frame is unsolved (empty when solved)")),
-    "Truth attitude per digicam frame (pipeline product)")
-
 
 # --------------------------------------------------------------------------------------- readers
 SurveyPoints = Survey  # sensors/survey.csv rows (core/survey.py)
@@ -151,6 +113,10 @@ def read_ldm(run: RunDir) -> tuple[np.ndarray, np.ndarray]:
     return d["t_s"], d["range_m"]
 
 
+def lidar_available(run: RunDir) -> bool:
+    return (run.root / LIDAR_FILE).exists()
+
+
 def read_lidar(run: RunDir) -> dict[str, np.ndarray]:
     d = read_table(run.root / LIDAR_FILE, LIDAR_SCHEMA)
     return {"pulse": d["pulse"], "t": d["t"], "frame": d["frame"],
@@ -165,13 +131,6 @@ def read_measured_alignment(run: RunDir) -> AlignmentRecord:
 def write_trajectory(run: RunDir, traj: EstimatedTrajectory, name: str) -> Path:
     return write_table(run.products / f"traj_{name}.parquet", PRODUCT_TRAJECTORY, traj.table(),
                        extra_metadata={"trajectory": name})
-
-
-def read_trajectory(path: Path | str) -> EstimatedTrajectory:
-    d = read_table(path, PRODUCT_TRAJECTORY)
-    return EstimatedTrajectory(d["t_s"], np.column_stack([d["x_m"], d["y_m"], d["z_m"]]),
-                               Rotation.from_quat(np.column_stack([d["qx"], d["qy"], d["qz"], d["qw"]])),
-                               name=Path(path).stem.removeprefix("traj_"))
 
 
 def write_points(run: RunDir, name: str, pulse, t, frame, points_mrf: np.ndarray) -> Path:

@@ -22,7 +22,6 @@ from scipy.spatial.transform import Rotation
 
 from hdtsim.core.frames import Pose
 from hdtsim.pipeline.config import NavigationConfig
-from hdtsim.pipeline.plugins import register
 from hdtsim.pipeline.strapdown import EARTH_RATE_RAD_S, integrate
 
 DEG_PER_H = np.pi / 180.0 / 3600.0
@@ -51,7 +50,6 @@ def earth_rate_mrf(R_ecef_mrf: np.ndarray, rate_rad_s: float = EARTH_RATE_RAD_S)
     return np.asarray(R_ecef_mrf).T @ np.array([0.0, 0.0, rate_rad_s])
 
 
-@register("navigation", "paper")
 def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Pose, v0_m_s: np.ndarray,
              T_ecef_mrf: Pose, cfg: NavigationConfig = NavigationConfig(),
              earth_rate_rad_s: float = EARTH_RATE_RAD_S) -> NavResult:

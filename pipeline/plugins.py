@@ -4,7 +4,11 @@ A stage spec is either a registered name (``"paper"``, the paper's algorithm, is
 every stage) or an import path ``"package.module:callable"`` naming a user's own implementation,
 which must take the same arguments and return the same type as the default (see docs/pipeline.md).
 
-    register("centroids", "paper")(extract_centroids)
+The built-in names are a plain table of import paths (pipeline/registry.py): checking a name imports
+nothing, and a stage's module is imported only when the chain resolves it. No stage module imports
+this one. A name can also be added at run time:
+
+    register("centroids", "mine")(my_centroids)
     fn = resolve("centroids", cfg.centroids.impl)
 """
 from __future__ import annotations
@@ -12,9 +16,10 @@ from __future__ import annotations
 import importlib
 from typing import Any, Callable
 
-STAGE_KINDS = ("centroids", "attitude", "navigation", "motion_correction", "hazards", "site")
+from hdtsim.pipeline.registry import BUILTIN, STAGE_KINDS
 
-_REGISTRY: dict[str, dict[str, Callable[..., Any]]] = {k: {} for k in STAGE_KINDS}
+# names added with register() (a user's, at run time); they take precedence over the built-in table
+_REGISTERED: dict[str, dict[str, Callable[..., Any]]] = {k: {} for k in STAGE_KINDS}
 
 
 class PluginError(ValueError):
@@ -23,27 +28,26 @@ class PluginError(ValueError):
 
 def register(kind: str, name: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """Decorator: register `fn` as implementation `name` of stage `kind`."""
-    if kind not in _REGISTRY:
+    if kind not in _REGISTERED:
         raise PluginError(f"unknown stage kind {kind!r} (one of {', '.join(STAGE_KINDS)})")
 
     def deco(fn: Callable[..., Any]) -> Callable[..., Any]:
-        _REGISTRY[kind][name] = fn
+        _REGISTERED[kind][name] = fn
         return fn
 
     return deco
-
-
-def _load_defaults() -> None:
-    # importing the default modules registers their implementations
-    from hdtsim.pipeline import attitude, centroids, hazards, motion_correction, navigation, site  # noqa: F401
 
 
 def is_import_path(spec: str) -> bool:
     return ":" in spec
 
 
+def registered(kind: str) -> list[str]:
+    return sorted(set(BUILTIN[kind]) | set(_REGISTERED[kind]))
+
+
 def check_spec(kind: str, spec: str) -> str:
-    """Validate a spec's form without importing user code (used by the config)."""
+    """Validate a spec's form without importing user code or any stage (used by the config)."""
     if not isinstance(spec, str) or not spec:
         raise PluginError("must be a registered name or 'package.module:callable'")
     if is_import_path(spec):
@@ -52,43 +56,40 @@ def check_spec(kind: str, spec: str) -> str:
                 or not all(p.isidentifier() for p in attr.split(".")):
             raise PluginError(f"{spec!r} is not of the form 'package.module:callable'")
         return spec
-    _load_defaults()
-    if spec not in _REGISTRY[kind]:
+    if spec not in BUILTIN[kind] and spec not in _REGISTERED[kind]:
         raise PluginError(f"no {kind} implementation named {spec!r} (registered: "
-                          f"{', '.join(sorted(_REGISTRY[kind]))}; or give 'package.module:callable')")
+                          f"{', '.join(registered(kind))}; or give 'package.module:callable')")
     return spec
+
+
+def _import(kind: str, spec: str) -> Callable[..., Any]:
+    mod_name, _, attr = spec.partition(":")
+    try:
+        obj: Any = importlib.import_module(mod_name)
+    except ImportError as exc:
+        raise PluginError(f"{kind}: cannot import {mod_name!r}: {exc}") from None
+    for part in attr.split("."):
+        try:
+            obj = getattr(obj, part)
+        except AttributeError:
+            raise PluginError(f"{kind}: {mod_name!r} has no attribute {attr!r}") from None
+    if not callable(obj):
+        raise PluginError(f"{kind}: {spec!r} is not callable")
+    return obj
 
 
 def resolve(kind: str, spec: str) -> Callable[..., Any]:
     """The callable for a stage spec: a registered name or 'package.module:callable'."""
-    if kind not in _REGISTRY:
+    if kind not in BUILTIN:
         raise PluginError(f"unknown stage kind {kind!r}")
     if is_import_path(spec):
         check_spec(kind, spec)
-        mod_name, _, attr = spec.partition(":")
-        try:
-            obj: Any = importlib.import_module(mod_name)
-        except ImportError as exc:
-            raise PluginError(f"{kind}: cannot import {mod_name!r}: {exc}") from None
-        for part in attr.split("."):
-            try:
-                obj = getattr(obj, part)
-            except AttributeError:
-                raise PluginError(f"{kind}: {mod_name!r} has no attribute {attr!r}") from None
-        if not callable(obj):
-            raise PluginError(f"{kind}: {spec!r} is not callable")
-        return obj
-    _load_defaults()
-    try:
-        return _REGISTRY[kind][spec]
-    except KeyError:
-        raise PluginError(f"no {kind} implementation named {spec!r} (registered: "
-                          f"{', '.join(sorted(_REGISTRY[kind]))})") from None
-
-
-def registered(kind: str) -> list[str]:
-    _load_defaults()
-    return sorted(_REGISTRY[kind])
+        return _import(kind, spec)
+    if spec in _REGISTERED[kind]:
+        return _REGISTERED[kind][spec]
+    if spec in BUILTIN[kind]:
+        return _import(kind, BUILTIN[kind][spec])
+    raise PluginError(f"no {kind} implementation named {spec!r} (registered: {', '.join(registered(kind))})")
 
 
 def call_stage(kind: str, section: Any, *args: Any) -> Any:

@@ -12,7 +12,6 @@ from scipy import ndimage
 
 from hdtsim.pipeline.config import SiteConfig
 from hdtsim.pipeline.hazards import SAFE, HazardMaps
-from hdtsim.pipeline.plugins import register
 
 
 @dataclass(frozen=True)
@@ -38,7 +37,6 @@ def clearance_map(safety: np.ndarray, bin_m: float) -> np.ndarray:
     return ndimage.distance_transform_edt(safe)[1:-1, 1:-1] * bin_m
 
 
-@register("site", "paper")
 def select_site(maps: HazardMaps, cfg: SiteConfig = SiteConfig()) -> SiteResult:
     e = maps.elevation
     U, V = np.meshgrid(e.u_centres, e.v_centres)

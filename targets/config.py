@@ -12,13 +12,12 @@ Boards are placed by their lower-left corner (u, v) on the face; hemispheres by 
 """
 from __future__ import annotations
 
-import math
 from typing import Annotated, Literal, Optional
 
-import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from hdtsim.core.config import FieldError, StrictModel
+from hdtsim.targets.geometry import check_target_config, wall_rotation_matrix  # noqa: F401  (re-exported)
 
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -203,15 +202,5 @@ class TargetConfig(StrictModel):
 
     @model_validator(mode="after")
     def _check_geometry(self) -> "TargetConfig":
-        from hdtsim.targets.geometry import check_target_config  # geometry does the arithmetic
-
-        check_target_config(self)
+        check_target_config(self)  # geometry does the arithmetic (it imports nothing of this module)
         return self
-
-
-def wall_rotation_matrix(yaw_deg: float) -> np.ndarray:
-    """R_mrf_wall: columns are the wall axes u, v, w in the MRF."""
-    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
-    R_yaw = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-    R0 = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
-    return R_yaw @ R0

@@ -3,15 +3,26 @@ and seeded), and the cross-field checks of a target configuration. Arrays in, ar
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from hdtsim.core.config import FieldError
-from hdtsim.targets.config import (BoardConfig, HemisphereGenerator, RadiusDistribution, TargetConfig,
-                            wall_rotation_matrix)
+
+if TYPE_CHECKING:  # annotations only: targets/config.py imports this module to run check_target_config
+    from hdtsim.targets.config import BoardConfig, HemisphereGenerator, RadiusDistribution, TargetConfig
 
 _EPS = 1e-9
+
+
+def wall_rotation_matrix(yaw_deg: float) -> np.ndarray:
+    """R_mrf_wall: columns are the wall axes u, v, w in the MRF."""
+    c, s = math.cos(math.radians(yaw_deg)), math.sin(math.radians(yaw_deg))
+    R_yaw = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    R0 = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
+    return R_yaw @ R0
 
 
 def _rot_u(angle_rad: float) -> np.ndarray:
@@ -279,9 +290,8 @@ def check_target_config(cfg: TargetConfig) -> None:
                              f"hemisphere {hid!r} (radius {R} m at {a:.3f}, {bb:.3f} m) runs {over:.3f} m off "
                              f"board {b.id!r} ({b.width_m} x {b.height_m} m)")
     if cfg.hemispheres:
-        from hdtsim.targets.geometry import resolve_hemispheres as _res  # local: explicit part only
-
-        explicit = _res(cfg.model_copy(update={"generator": HemisphereGenerator(count=0)}))
+        # the explicit part only (a default generator with no hemispheres, of the config's own class)
+        explicit = resolve_hemispheres(cfg.model_copy(update={"generator": type(cfg.generator)(count=0)}))
         c, _ = hemisphere_centers_wall(cfg, explicit)
         d = np.linalg.norm(c[:, None, :] - c[None, :, :], axis=2)
         rsum = explicit.radius_m[:, None] + explicit.radius_m[None, :]

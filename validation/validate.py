@@ -27,9 +27,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hdtsim.core.lidar_schema import LIDAR_FILE, LIDAR_SCHEMA
+from hdtsim.core.products import PRODUCT_POINTS, read_trajectory
 from hdtsim.core.rundir import RunDir
 from hdtsim.core.schemas import read_table
 from hdtsim.core.sensors import TRAJECTORY_SCHEMA, read_alignment
+from hdtsim.core.trajectory import EstimatedTrajectory, place_samples
 from hdtsim.targets.io import read_target_json
 from hdtsim.validation.hazard_metrics import detect_hazards, site_truly_safe
 from hdtsim.validation.shape_metrics import shape_residuals
@@ -53,8 +55,6 @@ class Validation:
 
 
 def _exact_trajectory(run: RunDir):
-    from hdtsim.pipeline.trajectory import EstimatedTrajectory
-
     d = read_table(run.truth / "trajectory.parquet", TRAJECTORY_SCHEMA)
     return EstimatedTrajectory(d["t_s"], np.column_stack([d["x_m"], d["y_m"], d["z_m"]]),
                                Rotation.from_quat(np.column_stack([d["qx"], d["qy"], d["qz"], d["qw"]])),
@@ -97,8 +97,6 @@ def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshol
     # ------------------------------------------------------------------ same trajectory
     diverged: dict[str, float] = {}
     estimates = {}
-    from hdtsim.pipeline.io import read_trajectory
-
     for name in TRAJECTORY_NAMES[1:]:
         p = run.products / f"traj_{name}.parquet"
         if not p.exists():
@@ -123,18 +121,14 @@ def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshol
     lidar_path = run.root / LIDAR_FILE
     clouds: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     if lidar_path.exists():
-        from hdtsim.pipeline.motion_correction import motion_correct
-
         lid = read_table(lidar_path, LIDAR_SCHEMA)
         p_l = np.column_stack([lid["x_l_m"], lid["y_l_m"], lid["z_l_m"]])
         T_bench_lidar = read_alignment(run.truth / "alignment.json").poses["lidar"]
-        clouds["exact"] = (lid["t"], motion_correct(lid["t"], p_l, exact, T_bench_lidar))
+        clouds["exact"] = (lid["t"], place_samples(lid["t"], p_l, exact, T_bench_lidar))
         plots["points"]["lidar_frame"] = p_l
         for name in ("truth_truth", "flight", "flight_truth"):
             pp = run.products / f"points_{name}.parquet"
             if pp.exists():
-                from hdtsim.pipeline.io import PRODUCT_POINTS
-
                 d = read_table(pp, PRODUCT_POINTS)
                 clouds[name] = (d["t"], np.column_stack([d["x_mrf_m"], d["y_mrf_m"], d["z_mrf_m"]]))
         metrics["lidar"]["n_returns"] = int(len(lid["t"]))

@@ -1,0 +1,61 @@
+"""Schemas of the pipeline's products (RUN/products/) and their readers: the contract between the
+pipeline, which writes them (pipeline/io.py), and validation, which grades them, so neither
+imports the other.
+
+products/traj_<name>.parquet   PRODUCT_TRAJECTORY: t_s, x/y/z_m (t_mrf_bench), qx..qw (R_mrf_bench), v
+products/points_<name>.parquet PRODUCT_POINTS: pulse, t, frame, x/y/z_mrf_m
+products/attitude_frames.parquet  PRODUCT_ATTITUDE_FRAMES: per digicam frame, time, solution, diagnostics
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from hdtsim.core.schemas import Column, TableSchema, read_table
+from hdtsim.core.trajectory import EstimatedTrajectory
+
+PRODUCT_TRAJECTORY = TableSchema(
+    "product_trajectory",
+    (Column("t_s", "float64", "s", "test time"),
+     Column("x_m", "float64", "m", "t_mrf_bench x"), Column("y_m", "float64", "m", "t_mrf_bench y"),
+     Column("z_m", "float64", "m", "t_mrf_bench z"),
+     Column("qx", "float64", "1", "R_mrf_bench quaternion (scalar last)"), Column("qy", "float64", "1"),
+     Column("qz", "float64", "1"), Column("qw", "float64", "1"),
+     Column("vx_m_s", "float64", "m/s", "bench velocity in the MRF (spline derivative)"),
+     Column("vy_m_s", "float64", "m/s"), Column("vz_m_s", "float64", "m/s")),
+    "An estimated bench trajectory (pipeline product)")
+
+PRODUCT_POINTS = TableSchema(
+    "product_points",
+    (Column("pulse", "int64", "1"), Column("t", "float64", "s", "fire time"), Column("frame", "int32", "1"),
+     Column("x_mrf_m", "float64", "m", "motion-corrected sample"), Column("y_mrf_m", "float64", "m"),
+     Column("z_mrf_m", "float64", "m")),
+    "Motion-corrected LIDAR samples in the MRF (pipeline product)")
+
+
+PRODUCT_ATTITUDE_FRAMES = TableSchema(
+    "product_attitude_frames",
+    (Column("frame_index", "int64", "1", "digicam frame number (frames.parquet)"),
+     Column("t_s", "float64", "s", "frame time: t_LED + (k - k_LED) / fps (NaN before the LED frame)"),
+     Column("solved", "bool", "", "attitude solved (else NaN quaternion; see reason)"),
+     Column("qx", "float64", "1", "R_mrf_bench quaternion (scalar last) from this frame"),
+     Column("qy", "float64", "1"), Column("qz", "float64", "1"), Column("qw", "float64", "1"),
+     Column("cam_x_m", "float64", "m", "camera position t_mrf_cam used (from the LDM)"),
+     Column("cam_y_m", "float64", "m"), Column("cam_z_m", "float64", "m"),
+     Column("rms_px", "float64", "px", "residual RMS of the final fit"),
+     Column("n_centroids", "int32", "1", "light centroids extracted"),
+     Column("n_lights", "int32", "1", "centroids matched to surveyed lights and used"),
+     Column("loops", "int32", "1", "correspondence / LM loops"),
+     Column("nfev", "int32", "1", "least-squares function evaluations"),
+     Column("led", "bool", "", "the LED is recorded in this frame"),
+     Column("reason", "str", "", "why a frame is unsolved (empty when solved)")),
+    "Truth attitude per digicam frame (pipeline product)")
+
+
+def read_trajectory(path: Path | str) -> EstimatedTrajectory:
+    d = read_table(path, PRODUCT_TRAJECTORY)
+    return EstimatedTrajectory(d["t_s"], np.column_stack([d["x_m"], d["y_m"], d["z_m"]]),
+                               Rotation.from_quat(np.column_stack([d["qx"], d["qy"], d["qz"], d["qw"]])),
+                               name=Path(path).stem.removeprefix("traj_"))
