@@ -15,7 +15,6 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 MRF_UP = np.array([0.0, 1.0, 0.0])
-MRF_ALONG_TRACK = np.array([0.0, 0.0, 1.0])
 
 
 @dataclass(frozen=True)
@@ -61,22 +60,3 @@ class Pose:
 
     def __matmul__(self, other: "Pose") -> "Pose":
         return self.compose(other)
-
-    def quat_xyzw(self) -> np.ndarray:
-        return self.rotation.as_quat(scalar_first=False)
-
-
-def rot_y(angle_rad: float) -> Rotation:
-    """Rotation about MRF +y (up): a yaw in the MRF."""
-    return Rotation.from_rotvec(np.array([0.0, 1.0, 0.0]) * angle_rad)
-
-
-def frame_from_axes(x_axis: np.ndarray, y_axis: np.ndarray) -> Rotation:
-    """The rotation whose columns are the orthonormalised x, y and z = x cross y."""
-    x = np.asarray(x_axis, float)
-    x = x / np.linalg.norm(x)
-    y = np.asarray(y_axis, float)
-    y = y - x * (x @ y)
-    y = y / np.linalg.norm(y)
-    z = np.cross(x, y)
-    return Rotation.from_matrix(np.column_stack([x, y, z]))

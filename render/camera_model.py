@@ -6,8 +6,8 @@ Camera frame C (OpenCV): x right, y down, z forward. For p_cam = (X, Y, Z), Z > 
     y'' = y' radial + p1 (r^2 + 2 y'^2) + 2 p2 x' y'
     u = fx x'' + skew y'' + cx,   v = fy y'' + cy
 Pixel centres are at integer (u, v) (OpenCV's convention). With skew = 0 this is exactly
-cv2.projectPoints; the inverse (a pixel to its ray) is Newton's method on the distortion.
-Pure numpy, float64, vectorised.
+cv2.projectPoints; the inverse (a pixel to its ray) is Newton's method on the distortion. The
+distortion, its Jacobian and its inverse are hdtsim.core.lens's. Pure numpy, float64, vectorised.
 """
 from __future__ import annotations
 
@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+from hdtsim.core import lens
 
 
 @dataclass(frozen=True)
@@ -57,10 +59,6 @@ class CameraModel:
     def aperture_m(self) -> float:
         return self.focal_length_m / self.f_number
 
-    @property
-    def ifov_rad(self) -> float:
-        return 1.0 / self.fx
-
     def scaled(self, factor: float) -> "CameraModel":
         """`factor` times the pixels per axis, same field of view, same pixel pitch and f-number (a
         smaller sensor behind a shorter lens: the same exposure per pixel). For small test images."""
@@ -71,12 +69,7 @@ class CameraModel:
 
     # ------------------------------------------------------------------------------ forward
     def distort(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        k1, k2, p1, p2, k3 = self.dist
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        return xd, yd
+        return lens.distort(x, y, self.dist)
 
     def normalized_to_pixels(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         xd, yd = self.distort(np.asarray(x, float), np.asarray(y, float))
@@ -109,22 +102,7 @@ class CameraModel:
         v = np.asarray(v, float)
         yd = (v - self.cy) / self.fy
         xd = (u - self.cx - self.skew * yd) / self.fx
-        k1, k2, p1, p2, k3 = self.dist
-        x, y = xd.copy(), yd.copy()
-        for _ in range(iterations):
-            r2 = x * x + y * y
-            radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-            dradial = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d radial / d r2
-            fx_ = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x) - xd
-            fy_ = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y - yd
-            j11 = radial + 2 * x * x * dradial + 2 * p1 * y + 6 * p2 * x
-            j12 = 2 * x * y * dradial + 2 * p1 * x + 2 * p2 * y
-            j21 = 2 * x * y * dradial + 2 * p1 * x + 2 * p2 * y
-            j22 = radial + 2 * y * y * dradial + 6 * p1 * y + 2 * p2 * x
-            det = j11 * j22 - j12 * j21
-            x = x - (j22 * fx_ - j12 * fy_) / det
-            y = y - (j11 * fy_ - j21 * fx_) / det
-        return x, y
+        return lens.undistort(xd, yd, self.dist, iterations)
 
     def pixel_rays(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Unit ray directions (N, 3) in the camera frame through pixel positions (u, v)."""
@@ -142,7 +120,7 @@ class CameraModel:
         off = np.hypot(p[:, 0], p[:, 1]) / z
         # d(tan)/d(angle) off axis: 1 + tan^2; the distortion's local stretch is at most ~(1 + 3|k1| r^2 ...)
         k1, k2, p1, p2, k3 = self.dist
-        stretch = 1 + 3 * abs(k1) * off ** 2 + 5 * abs(k2) * off ** 4 + 7 * abs(k3) * off ** 6 + 6 * (abs(p1) + abs(p2)) * off
+        stretch = lens.radial_slope(off, abs(k1), abs(k2), abs(k3)) + 6 * (abs(p1) + abs(p2)) * off
         return max(self.fx, self.fy) * np.tan(half_angle) * (1 + off ** 2) * stretch + abs(self.skew) * np.tan(half_angle)
 
 
@@ -157,14 +135,7 @@ class RayGrid:
         u, v = uu.ravel(), vv.ravel()
         x, y = cam.pixels_to_normalized(u, v, iterations=10)
         # the Jacobian d(x', y')/d(u, v): the inverse of the forward model's d(u, v)/d(x', y') at (x', y')
-        k1, k2, p1, p2, k3 = cam.dist
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        dradial = k1 + r2 * (2 * k2 + 3 * k3 * r2)
-        a11 = radial + 2 * x * x * dradial + 2 * p1 * y + 6 * p2 * x  # d x'' / d x'
-        a12 = 2 * x * y * dradial + 2 * p1 * x + 2 * p2 * y  # d x'' / d y'
-        a21 = a12  # d y'' / d x'
-        a22 = radial + 2 * y * y * dradial + 6 * p1 * y + 2 * p2 * x
+        _, _, a11, a12, a21, a22 = lens.distort_jacobian(x, y, cam.dist)  # d(x'', y'')/d(x', y')
         m11, m12 = cam.fx * a11 + cam.skew * a21, cam.fx * a12 + cam.skew * a22  # d u / d(x', y')
         m21, m22 = cam.fy * a21, cam.fy * a22  # d v / d(x', y')
         det = m11 * m22 - m12 * m21

@@ -11,6 +11,7 @@ from typing import Annotated, Optional
 from pydantic import Field, model_validator
 
 from hdtsim.core.config import FieldError, StrictModel
+from hdtsim.core.lens import radial_slope
 
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -46,7 +47,7 @@ class CameraConfig(StrictModel):
         fx = (self.width_px / 2) / math.tan(math.radians(self.hfov_deg) / 2)
         r_corner = math.hypot(self.width_px / 2 / fx, self.height_px / 2 / (fx * self.aspect_ratio)) * 1.2
         for r in [r_corner * i / 20 for i in range(1, 21)]:
-            d = 1 + 3 * self.k1 * r ** 2 + 5 * self.k2 * r ** 4 + 7 * self.k3 * r ** 6
+            d = radial_slope(r, self.k1, self.k2, self.k3)
             if d <= 0.2:
                 raise FieldError("k1", f"the radial distortion folds over inside the field of view (at r={r:.3f})")
         return self

@@ -94,13 +94,6 @@ class RayCaster:
         idx = self.dr.select(valid, self.mi.Int(pi.shape_index), -1)
         return np.asarray(idx, dtype=np.int64)
 
-    def hit_points(self, o_mrf: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """MRF hit points (N, 3) and validity of full intersections."""
-        si = self.scene.ray_intersect(self._ray(o_mrf, d))
-        valid = np.asarray(si.is_valid(), bool)
-        p = np.stack([np.asarray(si.p[k], np.float64) for k in range(3)], axis=1) + self.origin_mrf_m
-        return p, valid
-
 
 class DigicamRenderer:
     """Mean scene radiance per pixel over an exposure, for the lights of a SceneBundle."""

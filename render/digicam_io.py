@@ -49,13 +49,6 @@ def write_exr(path: Path | str, image: np.ndarray, channel: str = "Y") -> Path:
     return Path(path)
 
 
-def read_exr(path: Path | str, channel: str = "Y") -> np.ndarray:
-    import OpenEXR
-
-    with OpenEXR.File(str(path)) as f:
-        return np.array(f.channels()[channel].pixels)
-
-
 def digicam_dir(run: RunDir) -> Path:
     return run.sensors / DIGICAM_DIR
 

@@ -15,8 +15,6 @@ from OCP.gp import gp_Trsf
 from hdtsim.targets.config import TargetConfig, wall_rotation_matrix
 from hdtsim.targets.geometry import board_frame, hemisphere_centers_wall, resolve_hemispheres
 
-PART_KINDS = ("van", "board", "hemisphere", "light", "pole", "rail", "monuments", "ldm_stand")
-
 
 @dataclass(frozen=True)
 class Part:

@@ -5,6 +5,7 @@ import cv2
 import numpy as np
 import pytest
 import yaml
+from scipy import stats
 from scipy.spatial.transform import Rotation
 
 from hdtsim.core.rundir import RunDir
@@ -19,6 +20,7 @@ from hdtsim.render.scene import build_scene
 from hdtsim.targets.build import build_target_into_run
 from hdtsim.targets.config import TargetConfig
 from hdtsim.targets.io import read_ply
+from stats_helper import assert_counts, bonferroni
 
 ROOT = Path(__file__).resolve().parents[1]
 R_MOUNT = Rotation.from_euler("y", -3, degrees=True) * Rotation.from_matrix(np.diag([-1.0, -1, 1]))
@@ -228,26 +230,47 @@ def test_subpixel_light_centroid_on_truth(small):
     assert checked >= 2
 
 
+def _dark_dn_pmf(e0: float, exp_cfg) -> np.ndarray:
+    """The law of a dark pixel's dN from its definition (docs/digicam.md): e = Poisson(e0) (below the
+    full well) + N(0, read noise); dN = clip(floor(gain e + black + 1/2), 0, 255), so dN = k for
+    (k - 1/2 - black) / gain <= e < (k + 1/2 - black) / gain; the end bins take the tails."""
+    n = np.arange(0, 80)
+    pn = stats.poisson.pmf(n, e0)
+    e = np.minimum(n, exp_cfg.full_well_e)
+    edges = (np.arange(257) - 0.5 - exp_cfg.black_level_dn) / exp_cfg.gain_dn_per_e
+    below = stats.norm.cdf(edges[None, :], loc=e[:, None], scale=exp_cfg.read_noise_e)  # P(e < edge)
+    below[:, 0], below[:, -1] = 0.0, 1.0
+    return pn @ np.diff(below, axis=1)
+
+
 def test_background_noise_has_the_exact_law():
     """The dark pixels' fast draw (one Bernoulli process + a table) has the law of Poisson shot noise +
-    Gaussian read noise + rounding, and pixels above the dark level get their own draws."""
+    Gaussian read noise + rounding (chi-square goodness of fit over 2.6 million pixels), and so do
+    the pixels that get their own Poisson and Gaussian draws; pixels above the dark level get those."""
     dcfg = DigicamConfig()
     e0 = np.float32(dcfg.exposure.dark_current_e_per_s * dcfg.exposure.exposure_s)
+    pmf = _dark_dn_pmf(float(e0), dcfg.exposure)
+    vals, cdf = ex.background_dn_table(float(e0), dcfg.exposure)
+    table = np.zeros(256)
+    table[vals] = np.diff(np.r_[0, cdf])
+    np.testing.assert_allclose(table, pmf, rtol=0, atol=1e-12)  # the table is that law
+    a2 = bonferroni(2)
+    # the fast path: a dark image with one bright pixel
     img = np.full((240, 360), e0, np.float32)
     img[5, 5] = 1e6
+    dark = img == e0
     rng = np.random.default_rng(3)
     hist = np.zeros(256)
     for _ in range(30):
         dn = ex.digitize(img, dcfg.exposure, rng)
         assert dn[5, 5] == 255
-        hist += np.bincount(dn.ravel(), minlength=256)
-    n = hist.sum()
-    brute = np.random.default_rng(4)
-    e = brute.poisson(float(e0), int(n)) + brute.normal(0, dcfg.exposure.read_noise_e, int(n))
-    ref = np.bincount(np.clip(np.floor(dcfg.exposure.gain_dn_per_e * e + dcfg.exposure.black_level_dn + 0.5), 0, 255)
-                      .astype(int), minlength=256)
-    for k in (3, 4, 5):
-        sd = np.sqrt(ref[k] + hist[k])
-        assert abs(hist[k] - ref[k]) < 5 * sd + 1, (k, hist[k], ref[k])
-    vals, cdf = ex.background_dn_table(float(e0), dcfg.exposure)
-    assert np.isclose(np.diff(np.r_[0, cdf])[list(vals).index(4)], ref[4] / n, atol=5e-4)
+        hist += np.bincount(dn[dark], minlength=256)
+    assert_counts(hist, pmf, alpha=a2, what="dN of the dark pixels (table draw)")
+    # the pixel-by-pixel path: most of the image above its minimum (0 e here), so every pixel is drawn alone
+    img2 = np.full((240, 360), e0, np.float32)
+    img2[:, :60] = 0.0
+    hist2 = np.zeros(256)
+    for _ in range(30):
+        dn = ex.digitize(img2, dcfg.exposure, rng)
+        hist2 += np.bincount(dn[:, 60:].ravel(), minlength=256)
+    assert_counts(hist2, pmf, alpha=a2, what="dN of the dark pixels (own draws)")

@@ -12,8 +12,10 @@ from hdtsim.sled.alignment import exact_alignment, sensor_kinematics
 from hdtsim.sled.allan import allan_deviation
 from hdtsim.sled.config import ImuConfig
 from hdtsim.sled.earth import Site, normal_gravity_m_s2
-from hdtsim.sled.imu import DEG_PER_H, DEG_PER_SQRT_H, FLICKER_ALLAN_FACTOR, MICRO_G, apply_imu_errors, exact_increments, quantise
+from hdtsim.sled.imu import (DEG_PER_H, DEG_PER_SQRT_H, FLICKER_ALLAN_FACTOR, MICRO_G, apply_imu_errors, exact_increments,
+                             flicker_components, quantise)
 from hdtsim.sled.trajectory import Trajectory
+from stats_helper import assert_normal, bonferroni
 from test_sled_helpers import scenario_trajectory, strapdown
 
 
@@ -67,13 +69,45 @@ def test_normal_gravity_reference_values():
     assert (normal_gravity_m_s2(0.6, 0.0) - normal_gravity_m_s2(0.6, 100.0)) / 100.0 == pytest.approx(3.086e-6, rel=3e-3)
 
 
-def _static_record(cfg: ImuConfig, seconds: float, seed: int):
+_STATIC_DTHETA = np.array([1e-7, 2e-7, -3e-7])  # rad per sample, the ideal gyro increments of a static record
+_STATIC_FORCE = np.array([0.0, 9.796, 0.0])  # m/s^2, its ideal specific force
+
+
+def _static_record(cfg: ImuConfig, seconds: float, seed: int, state: bool = False):
     dt = 1.0 / cfg.rate_hz
     n = int(seconds / dt)
-    ideal_th = np.tile([1e-7, 2e-7, -3e-7], (n, 1))
-    ideal_dv = np.tile([0.0, 9.796 * dt, 0.0], (n, 1))
-    th, dv, _ = apply_imu_errors(ideal_th, ideal_dv, dt, cfg, stream(seed, "sled.imu"))
-    return dt, th - ideal_th, dv - ideal_dv
+    ideal_th = np.tile(_STATIC_DTHETA, (n, 1))
+    ideal_dv = np.tile(_STATIC_FORCE * dt, (n, 1))
+    th, dv, errors = apply_imu_errors(ideal_th, ideal_dv, dt, cfg, stream(seed, "sled.imu"))
+    return (dt, th - ideal_th, dv - ideal_dv) + ((errors,) if state else ())
+
+
+def _mean_error_sigma(cfg: ImuConfig, sensor: str, seconds: float) -> np.ndarray:
+    """Per axis, the one-sigma of the mean error (rad/s or m/s^2) of `seconds` of `_static_record`
+    besides the turn-on bias (docs/sled.md's error model): the random walk N^2 / T; the flicker, a sum
+    of stationary AR(1) processes (the model's correlation times and common sigma), whose n-sample
+    mean has variance sigma^2 / n^2 (n + 2 sum_k (n - k) phi^k); the scale-factor and misalignment
+    errors on the ideal signal; the quantiser's last residual, uniform over one LSB, / T."""
+    dt = 1.0 / cfg.rate_hz
+    n = int(seconds / dt)
+    T = n * dt
+    if sensor == "gyro":
+        e = cfg.gyro
+        walk = e.angle_random_walk_deg_per_sqrt_h * DEG_PER_SQRT_H
+        flicker_b, lsb, ideal = e.bias_instability_deg_per_h * DEG_PER_H, e.quantisation_rad, _STATIC_DTHETA / dt
+    else:
+        e = cfg.accel
+        walk = e.velocity_random_walk_ug_per_sqrt_hz * MICRO_G
+        flicker_b, lsb, ideal = e.bias_instability_ug * MICRO_G, e.quantisation_m_s, _STATIC_FORCE
+    var = walk ** 2 / T
+    taus, sig = flicker_components(flicker_b, cfg.flicker_band_s)
+    k = np.arange(1, n)
+    for tau in taus:
+        phi = np.exp(-dt / tau)
+        var += sig ** 2 / n ** 2 * (n + 2.0 * np.sum((n - k) * phi ** k))
+    var = var + (e.scale_factor_ppm * 1e-6 * ideal) ** 2 + (e.misalignment_mrad * 1e-3) ** 2 * (np.sum(ideal ** 2) - ideal ** 2)
+    var = var + lsb ** 2 / 12.0 / T ** 2
+    return np.sqrt(var)
 
 
 def test_allan_deviation_recovers_arw_and_bias_instability():
@@ -104,11 +138,50 @@ def test_allan_deviation_recovers_arw_and_bias_instability():
     assert floor_a == pytest.approx(20.0, rel=0.15)
 
 
-def test_turn_on_bias_and_errors_off():
+def test_turn_on_bias_and_mean_error_over_seeds():
+    """300 seeds of a 10 s static record: the drawn turn-on biases are N(0, turn-on sigma) per axis,
+    and the mean error over the record less that bias is N(0, the random walk, flicker, scale-factor,
+    misalignment and quantisation terms) per axis (_mean_error_sigma), for the gyros and the
+    accelerometers."""
     cfg = ImuConfig()
-    dt, eth, _ = _static_record(cfg, 10.0, seed=5)
-    # the mean rate error over 10 s is the turn-on bias (about 1 deg/h) plus small terms
-    assert np.abs(eth.sum(axis=0) / 10.0).max() < 5 * 1.0 * DEG_PER_H
+    seconds, seeds = 10.0, range(300)
+    bias = {"gyro": [], "accel": []}
+    rest = {"gyro": [], "accel": []}
+    for seed in seeds:
+        dt, eth, edv, errors = _static_record(cfg, seconds, seed, state=True)
+        T = len(eth) * dt
+        bias["gyro"].append(errors.gyro_bias_rad_s)
+        bias["accel"].append(errors.accel_bias_m_s2)
+        rest["gyro"].append(eth.sum(axis=0) / T - errors.gyro_bias_rad_s)
+        rest["accel"].append(edv.sum(axis=0) / T - errors.accel_bias_m_s2)
+    a4 = bonferroni(4)
+    assert_normal(np.array(bias["gyro"]) / DEG_PER_H, 0.0, cfg.gyro.turn_on_bias_deg_per_h, alpha=a4,
+                  what="gyro turn-on bias (deg/h)")
+    assert_normal(np.array(bias["accel"]) / MICRO_G, 0.0, cfg.accel.turn_on_bias_ug, alpha=a4,
+                  what="accel turn-on bias (ug)")
+    for sensor in ("gyro", "accel"):
+        z = np.array(rest[sensor]) / _mean_error_sigma(cfg, sensor, seconds)  # per axis, in sigmas
+        assert_normal(z, 0.0, 1.0, alpha=a4, what=f"{sensor} mean error over {seconds:g} s less the turn-on bias (sigmas)")
+
+
+def test_white_noise_has_the_configured_random_walk():
+    """Only the random walks on: the per-sample errors are N(0, N sqrt(dt)) (the unit conversions
+    of deg/sqrt(h) and ug/sqrt(Hz) included)."""
+    cfg = ImuConfig.model_validate({
+        "gyro": {"turn_on_bias_deg_per_h": 0.0, "bias_instability_deg_per_h": 0.0, "scale_factor_ppm": 0.0,
+                 "misalignment_mrad": 0.0, "quantisation_rad": 0.0},
+        "accel": {"turn_on_bias_ug": 0.0, "bias_instability_ug": 0.0, "scale_factor_ppm": 0.0,
+                  "misalignment_mrad": 0.0, "quantisation_m_s": 0.0},
+    })
+    dt, eth, edv = _static_record(cfg, 20.0, seed=8)
+    a2 = bonferroni(2)
+    assert_normal(eth / np.sqrt(dt) / DEG_PER_SQRT_H, 0.0, cfg.gyro.angle_random_walk_deg_per_sqrt_h, alpha=a2,
+                  what="gyro angle random walk (deg/sqrt(h))")
+    assert_normal(edv / np.sqrt(dt) / MICRO_G, 0.0, cfg.accel.velocity_random_walk_ug_per_sqrt_hz, alpha=a2,
+                  what="accel velocity random walk (ug/sqrt(Hz))")
+
+
+def test_errors_off():
     traj, _, sc, ic, seed = scenario_trajectory("small")
     from hdtsim.sled.imu import simulate_imu
 

@@ -13,6 +13,7 @@ from hdtsim.sled.earth import Site, ecef_to_geodetic, geodetic_to_ecef
 from hdtsim.sled.io import read_bench_alignment, write_bench_alignment
 from hdtsim.sled.ldm import simulate_ldm
 from hdtsim.sled.qflex import exact_specific_force, simulate_qflex
+from stats_helper import assert_normal, bonferroni
 from test_sled_helpers import load_sections, scenario_trajectory
 
 
@@ -47,8 +48,8 @@ def test_ldm_noise_is_gaussian_with_the_configured_sigma():
     traj, truth, sc, ic, seed = scenario_trajectory("hdt1b")
     out = simulate_ldm(traj, exact_alignment(sc), truth.ldm_range_centre_mrf_m, ic.ldm, stream(seed, "sled.ldm"))
     e = out["range_m"] - out["range_exact_m"]
-    assert abs(e.mean()) < 4 * 0.025 / np.sqrt(len(e))
-    assert e.std() == pytest.approx(0.025, rel=0.1)
+    assert len(e) > 1000
+    assert_normal(e, 0.0, 0.025, what="LDM range noise (m)")  # mean, variance and shape
 
 
 def test_qflex_measures_gravity_at_rest_and_acceleration_in_motion():
@@ -67,7 +68,7 @@ def test_qflex_measures_gravity_at_rest_and_acceleration_in_motion():
     assert out["specific_force_m_s2"].shape == (len(out["t_s"]), 6)
     noise = out["specific_force_m_s2"] - out["exact_m_s2"] * (1 + out["scale_factor"]) - out["bias_m_s2"]
     sigma = ic.qflex.noise_ug_per_sqrt_hz * 9.80665e-6 * np.sqrt(ic.qflex.rate_hz / 2)
-    assert noise.std() == pytest.approx(sigma, rel=0.05)
+    assert_normal(noise, 0.0, sigma, what="Q-flex white noise (m/s^2)")
 
 
 def test_sensor_kinematics_lever_arm_against_finite_differences():
@@ -112,8 +113,8 @@ def test_measured_alignment_errors_and_document_round_trip(tmp_path):
         me = measured_alignment(ex, sc, stream(s, "sled.alignment"))
         dpos.append(me.T_bench_imu.translation_m - ex.T_bench_imu.translation_m)
         drot.append((ex.T_bench_lidar.rotation.inv() * me.T_bench_lidar.rotation).as_rotvec())
-    assert np.std(dpos) == pytest.approx(2e-3, rel=0.1)
-    assert np.std(drot) == pytest.approx(0.5e-3, rel=0.1)
+    assert_normal(dpos, 0.0, 2e-3, alpha=bonferroni(2), what="IMU position error (m)")
+    assert_normal(drot, 0.0, 0.5e-3, alpha=bonferroni(2), what="LIDAR orientation error (rad)")
     site = Site.from_config(sc.site)
     path = write_bench_alignment(tmp_path / "alignment.json", me, site, "measured")
     back = read_bench_alignment(path)

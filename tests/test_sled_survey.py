@@ -12,6 +12,7 @@ from hdtsim.sled.simulate import simulate_sled, write_sled_run
 from hdtsim.sled.survey import survey_sled
 from hdtsim.core.seeds import stream
 from hdtsim.targets.truth import build_truth
+from stats_helper import assert_draws, assert_normal, bonferroni
 from test_sled_helpers import load_sections
 
 
@@ -33,17 +34,48 @@ def test_survey_at_rest_is_the_rest_pose_within_its_errors(small):
     retro = p + R.apply(exact_alignment(sc).T_bench_retro.translation_m)
     # the sled is at rest through the static record: the same pose just before release
     np.testing.assert_allclose(traj.position_m([-1e-3])[0], p, atol=1e-9)
-    assert np.abs(s.retro_mrf_m - retro).max() < 5 * s.retro_sigma_m
-    assert np.abs(s.T_mrf_bench.translation_m - p).max() < 5 * s.bench_position_sigma_m
-    ang = (s.T_mrf_bench.rotation * R.inv()).magnitude()
-    assert ang < 5 * np.sqrt(3) * s.bench_orientation_sigma_rad
+    # each error component of this one survey is a draw of N(0, sigma) (the orientation error's
+    # rotation vector, turned into the MRF, too): all within the Bonferroni bound of the four groups
+    a4 = bonferroni(4)
+    assert_draws(s.retro_mrf_m - retro, 0.0, s.retro_sigma_m, alpha=a4, what="retro-reflector error (m)")
+    assert_draws(s.T_mrf_bench.translation_m - p, 0.0, s.bench_position_sigma_m, alpha=a4, what="bench position error (m)")
+    assert_draws((s.T_mrf_bench.rotation * R.inv()).as_rotvec(), 0.0, s.bench_orientation_sigma_rad, alpha=a4,
+                 what="bench orientation error (rad)")
     assert 0 < np.abs(s.retro_mrf_m - retro).max()  # errors are drawn
     # the surveyed markers are the nearest ones, ids as in sensors/survey.csv (T<index>)
     assert len(s.marker_ids) == sc.survey.n_track_markers
     idx = [int(i[1:]) for i in s.marker_ids]
     d = np.linalg.norm(truth.track_marker_mrf_m - p, axis=1)
     assert set(idx) == set(np.argsort(d)[: len(idx)].tolist())
-    assert np.abs(s.markers_mrf_m - truth.track_marker_mrf_m[idx]).max() < 5 * s.marker_sigma_m
+    assert_draws(s.markers_mrf_m - truth.track_marker_mrf_m[idx], 0.0, s.marker_sigma_m, alpha=a4,
+                 what="track marker error (m)")
+
+
+def test_survey_errors_have_the_configured_sigmas(small):
+    """Over 300 seeds of the survey stream: every error component is N(0, its configured sigma)."""
+    tc, sc, ic, truth, res = small
+    traj = res.trajectory
+    ex = exact_alignment(sc)
+    t = traj.t_start_s
+    pose = traj.pose(np.array([t]))
+    p = np.asarray(pose.translation_m).reshape(3)
+    R = pose.rotation[0]
+    retro = p + R.apply(ex.T_bench_retro.translation_m)
+    err = {"retro": [], "position": [], "orientation": [], "markers": []}
+    for seed in range(300):
+        s = survey_sled(traj, ex, truth.track_marker_mrf_m, sc, stream(seed, "sled.survey"))
+        idx = [int(i[1:]) for i in s.marker_ids]
+        err["retro"].append(s.retro_mrf_m - retro)
+        err["position"].append(s.T_mrf_bench.translation_m - p)
+        err["orientation"].append((s.T_mrf_bench.rotation * R.inv()).as_rotvec())
+        err["markers"].append(s.markers_mrf_m - truth.track_marker_mrf_m[idx])
+    cfg = sc.survey
+    a4 = bonferroni(4)
+    assert_normal(err["retro"], 0.0, cfg.retro_position_sigma_mm * 1e-3, alpha=a4, what="retro-reflector error (m)")
+    assert_normal(err["position"], 0.0, cfg.bench_position_sigma_mm * 1e-3, alpha=a4, what="bench position error (m)")
+    assert_normal(err["orientation"], 0.0, cfg.bench_orientation_sigma_mrad * 1e-3, alpha=a4,
+                  what="bench orientation error (rad)")
+    assert_normal(err["markers"], 0.0, cfg.marker_position_sigma_mm * 1e-3, alpha=a4, what="track marker error (m)")
 
 
 def test_zero_sigma_survey_is_exact_and_time_is_checked(small):

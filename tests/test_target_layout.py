@@ -1,11 +1,11 @@
 """Seeded hemisphere layouts and the Golombek-Rapp size model."""
 import numpy as np
 import pytest
-from scipy import stats
 
 from hdtsim.campaign.scenario import load_scenario
 from hdtsim.targets.geometry import (golombek_rapp_cfa, golombek_rapp_q, hemisphere_centers_wall, resolve_hemispheres,
                               sample_golombek_rapp_radii)
+from stats_helper import assert_distribution
 
 
 def test_generator_places_non_overlapping_hemispheres_on_boards():
@@ -52,11 +52,16 @@ def test_golombek_rapp_radii_follow_the_model():
     from scipy.integrate import quad
 
     D0, D1 = 2 * rmin, 2 * rmax
-    Z = quad(lambda D: np.exp(-q * D) / D**2, D0, D1)[0]
-    cdf = lambda D: np.array([quad(lambda x: np.exp(-q * x) / x**2, D0, min(max(v, D0), D1))[0]  # noqa: E731
-                              for v in np.atleast_1d(D)]) / Z
-    ks = stats.kstest(2 * r, cdf)
-    assert ks.pvalue > 0.01
+
+    def model_cdf(q):
+        Z = quad(lambda D: np.exp(-q * D) / D**2, D0, D1)[0]
+        return lambda D: np.array([quad(lambda x: np.exp(-q * x) / x**2, D0, min(max(v, D0), D1))[0]
+                                   for v in np.atleast_1d(D)]) / Z
+
+    assert_distribution(2 * r, model_cdf(q), what="Golombek-Rapp diameters (KS)")
+    # and the test has the power to see a wrong model: q off by 20 % is rejected
+    with pytest.raises(AssertionError, match="KS D"):
+        assert_distribution(2 * r, model_cdf(1.2 * q), what="diameters against a wrong q")
     # the model itself: F(D) = k exp(-qD)
     assert golombek_rapp_cfa(0.0, k) == pytest.approx(k)
     assert golombek_rapp_cfa(1.0, k) == pytest.approx(k * np.exp(-q))
