@@ -180,7 +180,10 @@ def run_scenario(scenario, out, stages: list[str] | None = None,
                  manifest_stage: str = "run") -> RunResult:
     """Run the chosen stages (default: all) in chain order, plus the stages they need; the manifest
     (stage `manifest_stage`) last."""
+    from hdtsim.campaign.resources import check
+
     chosen = chosen_stages(stages)
+    check(scenario, [s.name for s in chosen])  # refuse what the machine cannot hold, before writing
     run = RunDir(out).create()
     ctx = RunContext(scenario, run, use_cache)
     for st in chosen:

@@ -33,11 +33,16 @@ import numpy as np
 
 
 def ring_count(n_subrays: int) -> int | None:
-    """K with n = 1 + 3K(K+1), or None."""
-    k = 0
-    while 1 + 3 * k * (k + 1) < n_subrays:
-        k += 1
-    return k if 1 + 3 * k * (k + 1) == n_subrays else None
+    """K with n = 1 + 3K(K+1), or None (closed form: any n, no loop)."""
+    from math import isqrt
+
+    if n_subrays < 1:
+        return None
+    k = (isqrt(12 * n_subrays - 3) - 3) // 6  # floor of the root of 3K^2 + 3K + 1 - n = 0
+    for c in (k, k + 1):
+        if 1 + 3 * c * (c + 1) == n_subrays:
+            return c
+    return None
 
 
 def _encircled(u: float) -> float:

@@ -24,7 +24,7 @@ class ScanConfig(StrictModel):
     fov_el_deg: Annotated[float, Field(gt=0, le=10.0)] = 5.0
     samples_per_line: Annotated[int, Field(ge=1, le=1000)] = 100
     lines_per_frame: Annotated[int, Field(ge=1, le=500)] = 50
-    prf_hz: Pos = 8000.0
+    prf_hz: Annotated[float, Field(gt=0, le=1e6)] = 8000.0  # pulsed LIDARs: Hz to MHz
     # the laser fires continuously at the PRF; a line lasts line_period_s (samples + mirror retrace),
     # a frame lines_per_frame line periods plus frame_retrace_s. Default 16 ms = 12.5 ms of samples +
     # 3.5 ms turnaround: 50 x 16 ms = 0.8 s a frame ("about one second"), 11 scans of the target in
@@ -58,7 +58,7 @@ class BeamConfig(StrictModel):
     """Gaussian beam: divergence is the FULL angle at 1/e^2 of the peak intensity."""
 
     divergence_mrad: NonNeg = 2.0
-    n_subrays: Annotated[int, Field(ge=1)] = 19  # 1, 7, 19, 37, 61, ... = 1 + 3 K (K + 1)
+    n_subrays: Annotated[int, Field(ge=1, le=10000)] = 19  # 1, 7, 19, 37, 61, ... = 1 + 3 K (K + 1)
     # the sub-ray cells tile the beam out to truncation x the 1/e^2 half-angle; the profile's energy
     # beyond is not cast (1 - exp(-2 t^2): 86.5 % inside at t = 1, 98.9 % at 1.5)
     truncation: Annotated[float, Field(gt=0, le=3.0)] = 1.5
@@ -76,7 +76,7 @@ class BeamConfig(StrictModel):
 class RadiometryConfig(StrictModel):
     """Lidar equation: P_r = P_t w rho cos(a) A_r eta T^2 / (pi R^2)."""
 
-    peak_power_w: Pos = 2000.0
+    peak_power_w: Annotated[float, Field(gt=0, le=1e9)] = 2000.0  # kW (LRI) .. MW (Q-switched)
     receiver_aperture_diameter_m: Pos = 0.05
     system_efficiency: Annotated[float, Field(gt=0, le=1)] = 0.5
     atmosphere_extinction_per_km: NonNeg = 0.0  # one-way; 0 switches the atmosphere off
@@ -124,6 +124,6 @@ class LidarConfig(StrictModel):
     waveform: WaveformConfig = WaveformConfig()
     hemisphere_mode: Literal["analytic", "mesh"] = "analytic"
     noise: bool = True  # False: no mirror, encoder, range or waveform noise (exact instrument)
-    frames_per_batch: Annotated[int, Field(ge=1)] = 4  # frames per ray_intersect call
+    frames_per_batch: Annotated[int, Field(ge=1, le=64)] = 4  # frames per ray_intersect call
     coherent: bool = True  # ray_intersect_preliminary(coherent=...): same hits, about 2x faster here
-    target_min_returns: Annotated[int, Field(ge=1)] = 50  # a frame "sees the target" with this many
+    target_min_returns: Annotated[int, Field(ge=1, le=10**7)] = 50  # a frame "sees the target" with this many

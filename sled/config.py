@@ -62,10 +62,11 @@ class ProfileConfig(StrictModel):
     face and lasts exactly until the sled is at rest."""
 
     start_z_m: float = 2.0
-    pre_release_s: NonNeg = 2.0  # static record before release (t < 0)
-    post_rest_s: NonNeg = 2.0  # static record after the sled comes to rest
+    pre_release_s: Annotated[float, Field(ge=0, le=600)] = 2.0  # static record before release (t < 0)
+    post_rest_s: Annotated[float, Field(ge=0, le=600)] = 2.0  # static record after the sled comes to rest
     peak_speed_m_s: Annotated[float, Field(gt=0, le=300)] = 60.0
-    burn_accel_m_s2: Annotated[float, Field(gt=0, le=300)] = 15.0
+    # a rocket sled burns at 1-30 g; below 0.5 m/s2 the burn would outlast any track (and the record)
+    burn_accel_m_s2: Annotated[float, Field(ge=0.5, le=300)] = 15.0
     coast_decel_m_s2: NonNeg = 0.15  # aerodynamic drag and slipper friction, averaged
     brake_decel_m_s2: Annotated[float, Field(gt=0, le=300)] = 9.0
     brake_start_after_target_m: float = 60.0
