@@ -1,13 +1,14 @@
 """The whole per-pulse chain after the Mitsuba cast, as one compiled pass per pulse (numba).
 
 For each pulse, with its sub-rays' float32 hits from Mitsuba: the float64 sub-ray directions and
-hit refinement (_kernels.refine_one), the lidar equation and cell extents (power_extent_one), the
-segment plan (plan_pulse), the sampled waveform of each kept segment (sample_subray, close_segment)
-plus receiver noise, detection (segment_peaks), the echo truth (assign_segment), the boresight hit
-and the pulse's energy split over parts (pulse_parts). It is the same arithmetic as the array
-kernels of lidarsim/_kernels.py (which lidarsim.waveform exposes and the tests check against
-closed forms), called per pulse on scratch arrays instead of on batch-sized intermediates: no
+hit refinement (_refine.refine_one), the lidar equation and cell extents (_echo.power_extent_one),
+the segment plan (_echo.plan_pulse), the sampled waveform of each kept segment (_echo.sample_subray,
+close_segment) plus receiver noise, detection (_peaks.segment_peaks), the echo truth
+(_truth.assign_segment), the boresight hit and the pulse's energy split over parts
+(_truth.pulse_parts). The steps are small inline functions called per pulse on scratch arrays: no
 (sub-ray)-sized array is written to memory besides Mitsuba's own (t, shape, primitive) outputs.
+This is the only implementation of the LIDAR's waveform chain: the closed-form tests run it on
+hand-built scenes and hits (tests/lidar_helpers.py), and can ask it to record the sampled waveforms.
 
 Receiver noise is counter-based: the noise of range bin k of pulse p is a standard normal computed
 from hash(key, p, k) (a SplitMix64 finaliser chain feeding a 128-layer ziggurat, Doornik's ZIGNOR,
@@ -18,11 +19,14 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
-from hdtsim.lidarsim._kernels import (assign_segment, close_segment, plan_pulse, power_extent_one, pulse_parts,
-                               pulse_parts_arrays, refine_one, sample_subray, segment_peaks)
+from hdtsim.lidarsim._echo import close_segment, plan_pulse, power_extent_one, sample_subray
+from hdtsim.lidarsim._numba import numba
+from hdtsim.lidarsim._peaks import segment_peaks
+from hdtsim.lidarsim._refine import refine_one
+from hdtsim.lidarsim._tables import ChainResult
+from hdtsim.lidarsim._truth import assign_segment, pulse_parts
 
 # ------------------------------------------------------------------------------ counter-based normals
 _ZIG_C = 128
@@ -138,32 +142,57 @@ def _segment_scratch(cap_w, N):
             np.empty(N + cap_x))
 
 
+@numba.njit(cache=True)
+def _chain_outputs(R_, N, cap_e, cap_wf):
+    """The ChainResult arrays of R_ rows (allocated outside the parallel kernel: one serial pass, no
+    parallel region per array)."""
+    return ChainResult(
+        n_echo=np.zeros(R_, np.int64), echo_range=np.zeros((R_, cap_e)), echo_amplitude=np.zeros((R_, cap_e)),
+        echo_part=np.zeros((R_, cap_e), np.int32), echo_fraction=np.zeros((R_, cap_e)),
+        echo_true_range=np.zeros((R_, cap_e)), echo_xyz=np.zeros((R_, cap_e, 3)),
+        bore_hit=np.zeros(R_, np.bool_), bore_range=np.empty(R_), bore_part=np.zeros(R_, np.int32),
+        bore_xyz=np.empty((R_, 3)), n_slots=np.zeros(R_, np.int64), slot_part=np.empty((R_, N), np.int32),
+        slot_weight=np.empty((R_, N)), dominant_id=np.zeros(R_, np.int32), dominant_fraction=np.zeros(R_),
+        second_id=np.zeros(R_, np.int32), second_fraction=np.zeros(R_), miss_fraction=np.zeros(R_),
+        n_parts=np.zeros(R_, np.int32), n_wf=np.zeros(R_, np.int64), wf=np.zeros((R_, cap_wf)),
+        wf_bin=np.zeros((R_, cap_wf), np.int64))
+
+
 @numba.njit(cache=True, parallel=True, boundscheck=False)
-def pulse_chain(rows, org, B, A, E, t32, shape, prim, kind, sph_c, sph_r, pl_n, pl_d, face_offset, face_v0, face_n,
-                shape_part, refl, off, weight, cell_width, k_pow, atm_k, r_gate, max_ext,
-                sig, pad, bm, floor_w, drop_w, box_as_gauss, T, D, zmin,
-                noise_add_w, noise_key, pulse_id, thr, half, wlen_half, prom_noise_w, prom_frac, timing, cfd_fraction,
-                cap_e):
-    """Pulses rows[r] of a batch (their sub-rays at t32[p N : p N + N] etc.), each taken from its
-    Mitsuba hits to its echoes and truth. Returns, per processed row r:
-    echoes: n_echo (R,) and up to cap_e per row (range, amplitude, part, part fraction, true range,
-    MRF point); the boresight (sub-ray 0) hit: hit, range, part, MRF point; the energy split: nk and
-    the part slots kp, kf (R, N), dominant and second part and share, miss share, parts touched."""
+def pulse_chain(rows, batch, scene, beam, wave, det, cap_e, cap_wf):
+    """Pulses rows[r] of a batch (batch: PulseBatch, its sub-rays' hits at batch.t32[p N : p N + N]
+    etc.; scene: SceneTables, beam: BeamParams, wave: WaveformParams, det: DetectionParams), each
+    taken from its Mitsuba hits to its echoes and truth. Returns a ChainResult: per processed row r
+    the echoes (n_echo, and up to cap_e of them: range, amplitude, part, part fraction, true range,
+    MRF point), the boresight (sub-ray 0) hit (hit, range, part, MRF point), the energy split (the
+    part slots and the dominant and second part and share, miss share, parts touched) and, with
+    cap_wf > 0, the waveform detection saw (noise included; its first cap_wf samples, segment by
+    segment, with their absolute range bins; n_wf samples in all)."""
     R_ = len(rows)
-    N = off.shape[0]
-    S = len(kind)
-    n_echo = np.zeros(R_, np.int64)
-    e_rng = np.zeros((R_, cap_e))
-    e_amp = np.zeros((R_, cap_e))
-    e_part = np.zeros((R_, cap_e), np.int32)
-    e_frac = np.zeros((R_, cap_e))
-    e_tr = np.zeros((R_, cap_e))
-    e_xyz = np.zeros((R_, cap_e, 3))
-    b_hit = np.zeros(R_, np.bool_)
-    b_rng = np.empty(R_)
-    b_part = np.zeros(R_, np.int32)
-    b_xyz = np.empty((R_, 3))
-    nk, kp, kf, dom_id, dom_f, sec_id, sec_f, miss, n_parts = pulse_parts_arrays(R_, N)
+    N = beam.offsets.shape[0]
+    S = len(scene.kind)
+    off = beam.offsets
+    weight = beam.weight
+    org = batch.origin
+    B = batch.boresight
+    A = batch.e_az
+    E = batch.e_el
+    t32 = batch.t32
+    shape = batch.shape
+    prim = batch.prim
+    shape_part = scene.shape_part
+    refl = scene.reflectance
+    sig = wave.sigma
+    bm = wave.bin_m
+    noise_w = wave.noise_w
+    out = _chain_outputs(R_, N, cap_e, cap_wf)
+    n_echo, e_rng, e_amp, e_part = out.n_echo, out.echo_range, out.echo_amplitude, out.echo_part
+    e_frac, e_tr, e_xyz = out.echo_fraction, out.echo_true_range, out.echo_xyz
+    b_hit, b_rng, b_part, b_xyz = out.bore_hit, out.bore_range, out.bore_part, out.bore_xyz
+    nk, kp, kf = out.n_slots, out.slot_part, out.slot_weight
+    dom_id, dom_f, sec_id, sec_f = out.dominant_id, out.dominant_fraction, out.second_id, out.second_fraction
+    miss, n_parts = out.miss_fraction, out.n_parts
+    n_wf, wf, wf_bin = out.n_wf, out.wf, out.wf_bin
     nchunk = (R_ + _CHUNK - 1) // _CHUNK
     for ch in numba.prange(nchunk):
         inv_norm = np.empty(N)  # b, e_az, e_el are orthonormal: |b + u e_az + v e_el| = sqrt(1 + u^2 + v^2)
@@ -197,16 +226,14 @@ def pulse_chain(rows, org, B, A, E, t32, shape, prim, kind, sph_c, sph_r, pl_n, 
                 tf = np.float64(t32[i])
                 s = np.int64(shape[i])
                 if np.isfinite(tf) and s >= 0 and s < S:
-                    t, ci = refine_one(o0, o1, o2, d0, d1, d2, tf, s, prim[i], kind, sph_c, sph_r,
-                                       pl_n, pl_d, face_offset, face_v0, face_n)
+                    t, ci = refine_one(o0, o1, o2, d0, d1, d2, tf, s, prim[i], scene)
                     pid = shape_part[s]
                     fr[j] = t
                     fpart[j] = pid
                     pt[j, 0] = o0 + t * d0
                     pt[j, 1] = o1 + t * d1
                     pt[j, 2] = o2 + t * d2
-                    fp[j], fa[j] = power_extent_one(t, ci, refl[pid], weight[j],
-                                                    cell_width[j], k_pow, atm_k, r_gate, max_ext)
+                    fp[j], fa[j] = power_extent_one(t, ci, refl[pid], j, beam)
                     if j == 0:
                         b_hit[r] = True
                 else:
@@ -219,9 +246,9 @@ def pulse_chain(rows, org, B, A, E, t32, shape, prim, kind, sph_c, sph_r, pl_n, 
             b_part[r] = fpart[0]
             b_xyz[r, 0], b_xyz[r, 1], b_xyz[r, 2] = pt[0, 0], pt[0, 1], pt[0, 2]
             nk[r], dom_id[r], dom_f[r], sec_id[r], sec_f[r], miss[r], n_parts[r] = pulse_parts(
-                fpart, 0, N, weight, kp[r], kf[r])
+                fpart, N, weight, kp[r], kf[r])
             # ---- segments, waveforms, noise, echoes, echo truth
-            ns, ng = plan_pulse(fr, fp, fa, 0, N, sig, pad, bm, floor_w, drop_w, tlo, thi, tpk, tj, sj, gb, gl, gn)
+            ns, ng = plan_pulse(fr, fp, fa, N, wave, tlo, thi, tpk, tj, sj, gb, gl, gn)
             if ng == 0:
                 continue
             L = 0
@@ -230,7 +257,7 @@ def pulse_chain(rows, org, B, A, E, t32, shape, prim, kind, sph_c, sph_r, pl_n, 
             if L > cap_w:
                 cap_w = 2 * L
                 w, dif, xr, xa, xpart, xfrac, xtr, xxyz, pe, pq, chosen, parts, pows = _segment_scratch(cap_w, N)
-            pk = pulse_key(noise_key, pulse_id[p])
+            pk = pulse_key(wave.noise_key, batch.pulse_id[p])
             o = 0
             s0 = 0
             ne = 0
@@ -242,13 +269,12 @@ def pulse_chain(rows, org, B, A, E, t32, shape, prim, kind, sph_c, sph_r, pl_n, 
                 base = o - gb[h]
                 for q in range(s0, s0 + gn[h]):
                     j = sj[q]
-                    sample_subray(w, dif, base, o + n_, fr[j], fa[j], fp[j], sig, pad, bm, box_as_gauss, T, D, zmin)
+                    sample_subray(w, dif, base, o + n_, fr[j], fa[j], fp[j], wave)
                 close_segment(w, dif, o, n_)
-                if noise_add_w > 0.0:
+                if noise_w > 0.0:
                     for k in range(n_):
-                        w[o + k] += noise_add_w * counter_normal(pk, gb[h] + k)
-                ne1 = segment_peaks(w, o, o + n_, gb[h], -1, thr, half, wlen_half, prom_noise_w, prom_frac, bm,
-                                    timing, cfd_fraction, sig, xr, xa, ne)
+                        w[o + k] += noise_w * counter_normal(pk, gb[h] + k)
+                ne1 = segment_peaks(w, o, o + n_, gb[h], bm, sig, det, xr, xa, ne)
                 if ne1 > ne:
                     for x in range(ne, ne1):
                         xpart[x] = 0
@@ -270,5 +296,13 @@ def pulse_chain(rows, org, B, A, E, t32, shape, prim, kind, sph_c, sph_r, pl_n, 
                 e_xyz[r, x, 0] = xxyz[x, 0]
                 e_xyz[r, x, 1] = xxyz[x, 1]
                 e_xyz[r, x, 2] = xxyz[x, 2]
-    return (n_echo, e_rng, e_amp, e_part, e_frac, e_tr, e_xyz, b_hit, b_rng, b_part, b_xyz,
-            nk, kp, kf, dom_id, dom_f, sec_id, sec_f, miss, n_parts)
+            if cap_wf > 0:  # the waveform as detection saw it, for tests and diagnostics
+                n_wf[r] = L
+                x = 0
+                for h in range(ng):
+                    for k in range(gl[h]):
+                        if x < cap_wf:
+                            wf[r, x] = w[x]
+                            wf_bin[r, x] = gb[h] + k
+                        x += 1
+    return out

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from hdtsim.lidarsim._tables import SceneTables
 from hdtsim.render.scene import SceneBundle
 from hdtsim.render.variant import mitsuba
 
@@ -103,6 +104,16 @@ class SceneGeometry:
         n = n / np.where(nn > 0, nn, 1.0)
         return SceneGeometry(bundle, kind, cen, rad, pn, pd, offs, v0, n)
 
+    def tables(self) -> SceneTables:
+        """The compiled kernels' view of the geometry (refinement, lidar equation): the tables above by
+        shape index, each shape's part (bundle.shape_part_id) and the parts' reflectance at 1064 nm
+        (bundle.reflectance_1064), as a lidarsim._tables.SceneTables."""
+        return SceneTables(kind=self.kind, sphere_center=self.sphere_center_mrf_m, sphere_radius=self.sphere_radius_m,
+                           plane_normal=self.plane_normal, plane_d=self.plane_d_m, face_offset=self.face_offset,
+                           face_v0=self.face_v0, face_normal=self.face_normal,
+                           shape_part=np.asarray(self.bundle.shape_part_id, np.int32),
+                           reflectance=np.ascontiguousarray(self.bundle.reflectance_1064, dtype=float))
+
     # ------------------------------------------------------------------------------ casting
     def _hits(self, ray, coherent: bool):
         """(t, shape_index, prim_index) numpy arrays of one Dr.Jit ray batch: one traversal kernel for
@@ -150,15 +161,12 @@ class SceneGeometry:
         re-solved in float64 against the primitive it hit."""
         import time
 
-        from hdtsim.lidarsim._kernels import refine_hits
+        from hdtsim.lidarsim._refine import refine_hits
 
         o = np.ascontiguousarray(origins_mrf, dtype=float)
         d = np.ascontiguousarray(dirs_mrf, dtype=float)
         t_start = time.perf_counter()
         t32, shape, prim = self.trace_f32(o, d, coherent)
         trace_s = time.perf_counter() - t_start
-        hit, t, part, cosi, point = refine_hits(
-            o, d, t32, shape, prim, self.kind,
-            self.sphere_center_mrf_m, self.sphere_radius_m, self.plane_normal, self.plane_d_m, self.face_offset,
-            self.face_v0, self.face_normal, np.asarray(self.bundle.shape_part_id, np.int32), 1)
+        hit, t, part, cosi, point = refine_hits(o, d, t32, shape, prim, self.tables(), 1)
         return CastResult(hit=hit, range_m=t, part_id=part, cos_incidence=cosi, point_mrf_m=point, trace_s=trace_s)

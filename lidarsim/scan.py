@@ -14,12 +14,13 @@ import numpy as np
 
 from hdtsim.core.frames import Pose
 from hdtsim.core.seeds import stream
-from hdtsim.lidarsim._kernels import compact_parts
+from hdtsim.lidarsim._tables import ChainConstants, PulseBatch
+from hdtsim.lidarsim._truth import compact_parts
 from hdtsim.lidarsim.beam import BeamLayout, beam_layout, direction_l
 from hdtsim.lidarsim.cast import SceneGeometry
 from hdtsim.lidarsim.config import LidarConfig
 from hdtsim.lidarsim.pattern import ScanPulses
-from hdtsim.lidarsim.waveform import MAX_EXTENT_M, PAD_SIGMAS, Echoes, range_sigma_m, select_returns
+from hdtsim.lidarsim.waveform import Echoes, select_returns
 
 PoseFn = Callable[[np.ndarray], Pose]  # t (P,) -> Pose with rotation R_mrf_lidar (P) and t_mrf_lidar (P, 3)
 
@@ -72,36 +73,15 @@ def _range_noise(cfg: LidarConfig, frame_of_return: np.ndarray, frames: np.ndarr
     return out
 
 
-def chain_constants(cfg: LidarConfig, geometry: SceneGeometry, layout: BeamLayout, noise_key: np.uint64):
-    """The batch-independent arguments of lidarsim._fused.pulse_chain: (scene and waveform arguments,
-    detection arguments), placed around the per-batch ones as pulse_chain(rows, org, B, A, E, t32,
-    shape, prim, *scene, pulse_id, *detection, cap_e). The constants are those of
-    waveform.build_waveforms(skip_undetectable=True) and waveform.detect."""
-    from hdtsim.lidarsim._kernels import edge_lattice
-    from hdtsim.lidarsim.waveform import (BOX_AS_GAUSSIAN, PROMINENCE_FRACTION, TIMING_CODE, bin_m, peak_windows_bins,
-                                   sampling_floors_w)
+def chain_constants(cfg: LidarConfig, geometry: SceneGeometry, layout: BeamLayout,
+                    noise_key: np.uint64) -> ChainConstants:
+    """The batch-independent inputs of lidarsim._fused.pulse_chain: the scene's tables, the beam and
+    lidar equation, the waveform (receiver noise under noise_key when cfg.noise) and detection."""
+    from hdtsim.lidarsim.waveform import beam_params, detection_params, waveform_params
 
-    wcfg = cfg.waveform
-    rc = cfg.radiometry
-    refl = np.ascontiguousarray(geometry.bundle.reflectance_1064, dtype=float)
-    k_pow = rc.peak_power_w * (np.pi * rc.receiver_aperture_diameter_m ** 2 / 4) * rc.system_efficiency / np.pi
-    atm_k = 2.0 * rc.atmosphere_extinction_per_km * 1e-3
-    sig, bm = range_sigma_m(wcfg), bin_m(wcfg)
-    pad = PAD_SIGMAS * sig
-    r_gate = wcfg.max_range_m + pad
-    floor_w, drop_w = sampling_floors_w(wcfg)
-    half, wlen_half = peak_windows_bins(wcfg)
-    noise_add = wcfg.noise_power_w if cfg.noise else 0.0
-    off = np.ascontiguousarray(layout.transverse_offsets())
-    g = geometry
-    scene_args = (g.kind, g.sphere_center_mrf_m, g.sphere_radius_m, g.plane_normal, g.plane_d_m, g.face_offset,
-                  g.face_v0, g.face_normal, np.asarray(g.bundle.shape_part_id, np.int32), refl, off,
-                  np.ascontiguousarray(layout.weight), np.ascontiguousarray(layout.cell_width_rad), k_pow, atm_k,
-                  r_gate, MAX_EXTENT_M, sig, pad, bm, floor_w, drop_w, BOX_AS_GAUSSIAN, *edge_lattice(bm / sig),
-                  noise_add, noise_key)
-    det_args = (wcfg.threshold_w, half, wlen_half, wcfg.noise_power_w, PROMINENCE_FRACTION, TIMING_CODE[wcfg.timing],
-                wcfg.cfd_fraction)
-    return scene_args, det_args
+    return ChainConstants(scene=geometry.tables(), beam=beam_params(layout, cfg.radiometry, cfg.waveform),
+                          wave=waveform_params(cfg.waveform, cfg.noise, noise_key),
+                          det=detection_params(cfg.waveform))
 
 
 def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses, pose_fn: PoseFn,
@@ -114,15 +94,15 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
     waveform with counter-based receiver noise, detection and truth; numpy only selects the returns
     and assembles the tables."""
     from hdtsim.lidarsim._fused import pulse_chain
-    from hdtsim.lidarsim._kernels import beam_axes_mrf
+    from hdtsim.lidarsim._pose import beam_axes_mrf
 
     layout = beam_layout(cfg.beam.divergence_mrad * 1e-3, cfg.beam.n_subrays, cfg.beam.truncation)
     N = layout.n
     jit, enc = _angle_noise(cfg, pulses, seed)
     wcfg = cfg.waveform
     noise_key = np.uint64(stream(seed, "lidarsim.waveform").integers(0, 2 ** 63, dtype=np.int64))
-    scene_args, det_args = chain_constants(cfg, geometry, layout, noise_key)
-    off = scene_args[10]
+    consts = chain_constants(cfg, geometry, layout, noise_key)
+    off = consts.beam.offsets
     origin = np.asarray(geometry.bundle.origin_mrf_m, float)
     cap_e = max(4, wcfg.max_returns)
     if len(pulses) > 1 and np.any(np.diff(pulses.frame) < 0):
@@ -155,23 +135,30 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
         t1 = time.perf_counter()
         t32, shape, prim = geometry.trace_beams(beams32, off, coherent=cfg.coherent)
         t2 = time.perf_counter()
-        pid = np.ascontiguousarray(pb.pulse, dtype=np.int64)
-        chain_in = (org, B, A, E, t32, shape, prim, *scene_args, pid, *det_args)
-        rows_all = np.arange(P, dtype=np.int64)
-        (n_echo, e_rng, e_amp, e_part, e_frac, e_tr, e_xyz, b_hit, b_rng, b_part, b_xyz,
-         nk, kp, kf, dom_id, dom_f, sec_id, sec_f, miss, n_parts) = pulse_chain(rows_all, *chain_in, cap_e)
+        batch = PulseBatch(origin=org, boresight=B, e_az=A, e_el=E, t32=t32, shape=shape, prim=prim,
+                           pulse_id=np.ascontiguousarray(pb.pulse, dtype=np.int64))
+        res = pulse_chain(np.arange(P, dtype=np.int64), batch, consts.scene, consts.beam, consts.wave, consts.det,
+                          cap_e, 0)
+        n_echo = res.n_echo
+        echo_fields = ("echo_range", "echo_amplitude", "echo_part", "echo_fraction", "echo_true_range", "echo_xyz")
+        echo = {k: getattr(res, k) for k in echo_fields}
         over = np.flatnonzero(n_echo > cap_e)
         if len(over):  # rare: more echoes than slots; those pulses again with room for all
             cap2 = int(n_echo.max())
-            res2 = pulse_chain(over, *chain_in, cap2)
-            grow = [np.zeros((P, cap2) + a.shape[2:], a.dtype) for a in (e_rng, e_amp, e_part, e_frac, e_tr, e_xyz)]
-            for gw, a, a2 in zip(grow, (e_rng, e_amp, e_part, e_frac, e_tr, e_xyz), res2[1:7]):
-                gw[:, :cap_e] = a
-                gw[over] = a2
-            e_rng, e_amp, e_part, e_frac, e_tr, e_xyz = grow
+            res2 = pulse_chain(over, batch, consts.scene, consts.beam, consts.wave, consts.det, cap2, 0)
+            for k in echo_fields:
+                gw = np.zeros((P, cap2) + echo[k].shape[2:], echo[k].dtype)
+                gw[:, :cap_e] = echo[k]
+                gw[over] = getattr(res2, k)
+                echo[k] = gw
             cap_e_b = cap2
         else:
             cap_e_b = cap_e
+        e_rng, e_amp, e_part, e_frac, e_tr, e_xyz = (echo[k] for k in echo_fields)
+        b_hit, b_rng, b_part, b_xyz = res.bore_hit, res.bore_range, res.bore_part, res.bore_xyz
+        nk, kp, kf = res.n_slots, res.slot_part, res.slot_weight
+        dom_id, dom_f, sec_id, sec_f = res.dominant_id, res.dominant_fraction, res.second_id, res.second_fraction
+        miss, n_parts = res.miss_fraction, res.n_parts
         t3 = time.perf_counter()
 
         # ---------------------------------------------------------------- echoes -> recorded returns

@@ -84,7 +84,7 @@ def lidar_pose_fn(traj, alignment) -> PoseFn:
     spline = getattr(traj, "_rot", None)
     interp = getattr(spline, "interpolator", None)
     if interp is not None and getattr(spline, "times", None) is not None and np.shape(interp.c)[0] == 4:
-        from hdtsim.lidarsim._kernels import spline_pose
+        from hdtsim.lidarsim._pose import spline_pose
 
         knots = np.ascontiguousarray(spline.times, dtype=float)
         coeff = np.ascontiguousarray(interp.c, dtype=float)  # (4, knots - 1, 3), highest power first

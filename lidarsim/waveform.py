@@ -1,4 +1,6 @@
-"""Received power, full waveforms on a range-bin grid, and echo detection (docs/lidar.md).
+"""Received power, waveforms on a range-bin grid and echo detection: the model, its constants, and
+the parameter structures of the compiled chain that implements it (lidarsim._fused.pulse_chain;
+docs/lidar.md).
 
 Power of sub-ray i (extended Lambertian target filling the sub-ray's cell; the illuminated area
 cancels, so no cross-section model is needed):
@@ -6,19 +8,23 @@ cancels, so no cross-section model is needed):
     P_i = P_t w_i rho_i cos(a_i) (pi D_r^2 / 4) eta exp(-2 sigma_atm R_i) / (pi R_i^2)
 
 The transmitted pulse is Gaussian in time, FWHM tau; in range (two-way) its standard deviation is
-s_r = c tau / (2 * 2 sqrt(2 ln 2)). The waveform of a pulse is the sum of the pulse shape placed at
-every sub-ray's range, sampled on an absolute range grid of bin_m = c bin_ns / 2:
+s_r = c tau / (2 * 2 sqrt(2 ln 2)). Each sub-ray's echo is the pulse convolved with a box of its
+cell's range extent a (uniform echo density over the cell's range interval, the linear-slope model):
 
-    W(r_k) = sum_i P_i exp(-(r_k - R_i)^2 / (2 s_r^2)) + n_k,    n_k ~ N(0, noise^2)
+    h(r) = P s sqrt(2 pi) / a * [Phi((r - R + a/2) / s) - Phi((r - R - a/2) / s)]
 
-Only the support of each pulse's echoes is stored: its sub-ray ranges, sorted, are split into
-segments wherever the next echo's support starts after every earlier one ended (each support is
-its box widened by pad = 4 s_r); each segment
-is a window [first - pad, last + pad] on the grid, and all segments of a batch are concatenated
-into one flat buffer (no per-pulse Python loop).
+which is P exp(-(r - R)^2 / 2 s^2) for a -> 0 and keeps the echo energy for any a. The waveform of
+a pulse is the sum of its sub-rays' echoes, sampled on an absolute range grid of bin_m = c bin_ns / 2,
+plus receiver noise n_k ~ N(0, noise^2) per bin.
+
+Only the support of each pulse's echoes is sampled: its sub-rays, sorted by the start of their
+support (the box widened by pad = 4 s_r), are split into segments wherever the next support starts
+after every earlier one ended; a segment whose summed sub-ray peaks stay below `threshold -
+DROP_NOISE_SIGMAS noise` cannot give a detection and is not sampled (nor given noise).
 
 Detection: a bin is an echo if W exceeds the threshold and is the maximum within +-FWHM/2 (non-
-maximum suppression); its amplitude A by the three-point Gaussian (log-parabola) interpolation.
+maximum suppression) with a prominence >= max(3 noise, 10 % of its height); its amplitude A by the
+three-point Gaussian (log-parabola) interpolation.
 Timing (cfg.timing, docs/lidar.md "Echo timing"): peak = the log-parabola vertex; cfd = the rising
 edge's crossing r_c of f A, range r_c + s_r sqrt(-2 ln f); leading_edge = the crossing r_c of the
 threshold T, range r_c + s_r sqrt(2 ln(A / T)) (walk corrected). Each is exact for an isolated
@@ -27,10 +33,15 @@ Gaussian echo (the crossing from the log-parabola through the three bins around 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from hdtsim.lidarsim._tables import BeamParams, DetectionParams, WaveformParams
 from hdtsim.lidarsim.config import RadiometryConfig, WaveformConfig
+
+if TYPE_CHECKING:
+    from hdtsim.lidarsim.beam import BeamLayout
 
 C_M_S = 299_792_458.0
 PROMINENCE_FRACTION = 0.1
@@ -63,23 +74,6 @@ def received_power_w(weight: np.ndarray, reflectance: np.ndarray, cos_incidence:
     return np.where(ok, p, 0.0)
 
 
-@dataclass(frozen=True)
-class Waveforms:
-    """The flat waveform buffer of a batch of pulses and its segments."""
-
-    samples_w: np.ndarray  # (L,) float64
-    seg_pulse: np.ndarray  # (G,) row (pulse position in the batch) of each segment
-    seg_offset: np.ndarray  # (G,) start of each segment in samples_w
-    seg_bin0: np.ndarray  # (G,) absolute range-bin index of the segment's first sample
-    seg_len: np.ndarray  # (G,)
-    sub_row: np.ndarray  # (M,) pulse row of each contributing sub-ray (sorted by row, range)
-    sub_seg: np.ndarray  # (M,) segment of each contributing sub-ray
-    sub_index: np.ndarray  # (M,) flat index (row * N + j) of each contributing sub-ray
-    bin_m: float
-    sigma_m: float
-    seg_sub0: np.ndarray | None = None  # (G+1,) first sub-ray (in sub_index) of each segment
-
-
 def cell_range_extent_m(range_m: np.ndarray, cos_incidence: np.ndarray, cell_width_rad: np.ndarray,
                         max_extent_m: float = MAX_EXTENT_M) -> np.ndarray:
     """Range extent of a sub-ray's cell on a locally planar surface: R tan(a) * cell width (a: the
@@ -103,50 +97,37 @@ def peak_windows_bins(cfg: WaveformConfig) -> tuple[int, int]:
     return max(int(round(cfg.pulse_fwhm_ns / 2 / cfg.bin_ns)), 1), int(np.ceil(8 * cfg.pulse_fwhm_ns / cfg.bin_ns))
 
 
-def build_waveforms(range_m: np.ndarray, power_w: np.ndarray, cfg: WaveformConfig,
-                    extent_m: np.ndarray | None = None, skip_undetectable: bool = False) -> Waveforms:
-    """range_m, power_w, extent_m: (P, N) per sub-ray; a sub-ray contributes where power > 0 and
-    its range is finite. Each sub-ray's echo is the pulse convolved with a box of its cell's range
-    extent a (uniform echo density over the cell's range interval, the linear-slope model):
+def beam_params(layout: BeamLayout, rc: RadiometryConfig, cfg: WaveformConfig) -> BeamParams:
+    """The chain's sub-rays and lidar-equation constants: the layout's transverse offsets, weights and
+    cell widths, k_pow = P_t A_r eta / pi, the two-way extinction, the power gate max_range_m + pad."""
+    k_pow = rc.peak_power_w * (np.pi * rc.receiver_aperture_diameter_m ** 2 / 4) * rc.system_efficiency / np.pi
+    atm_k = 2.0 * rc.atmosphere_extinction_per_km * 1e-3
+    r_gate = cfg.max_range_m + PAD_SIGMAS * range_sigma_m(cfg)
+    return BeamParams(offsets=np.ascontiguousarray(layout.transverse_offsets()),
+                      weight=np.ascontiguousarray(layout.weight),
+                      cell_width=np.ascontiguousarray(layout.cell_width_rad), k_pow=float(k_pow), atm_k=float(atm_k),
+                      r_gate=float(r_gate), max_extent=float(MAX_EXTENT_M))
 
-        h(r) = P s sqrt(2 pi) / a * [Phi((r - R + a/2) / s) - Phi((r - R - a/2) / s)]
 
-    which is P exp(-(r - R)^2 / 2 s^2) for a -> 0 and keeps the echo energy for any a.
-    Each echo is evaluated only over its own support (a compiled loop per sub-ray, parallel over segments; the erf terms
-    only within 6 s of the box edges, from a lattice table of Phi and phi, +-1 beyond), so the cost is O(support) per contributing
-    sub-ray with no temporaries. With skip_undetectable (the scan loop), a segment whose summed
-    sub-ray peaks stay below `threshold - DROP_NOISE_SIGMAS noise` (exactly `threshold` without noise)
-    cannot give a detection and is not sampled (nor given noise). Noise is not added here."""
-    from hdtsim.lidarsim._kernels import edge_lattice, plan_segments, sample_echoes
-
-    P, N = range_m.shape
+def waveform_params(cfg: WaveformConfig, noise: bool, noise_key: np.uint64 | int = 0) -> WaveformParams:
+    """The chain's waveform grid, echo model and receiver noise (noise_power_w per bin if `noise`,
+    else none; counter-based under noise_key)."""
+    from hdtsim.lidarsim._echo import edge_lattice
     sig, bm = range_sigma_m(cfg), bin_m(cfg)
-    pad = PAD_SIGMAS * sig
-    rng = np.ascontiguousarray(range_m, dtype=float)
-    pw = np.ascontiguousarray(power_w, dtype=float)
-    ext = np.zeros_like(rng) if extent_m is None else np.ascontiguousarray(np.broadcast_to(extent_m, rng.shape),
-                                                                           dtype=float)
     floor_w, drop_w = sampling_floors_w(cfg)
-    if not skip_undetectable:
-        drop_w = -1.0
-    sub_index, sub_row, sub_seg, seg_pulse, seg_bin0, seg_len, seg_sub0 = plan_segments(
-        rng, pw, ext, sig, pad, bm, floor_w, drop_w)
-    ng = len(seg_len)
-    seg_off = np.zeros(ng, np.int64)
-    if ng:
-        np.cumsum(seg_len[:-1], out=seg_off[1:])
-    L = int(seg_len.sum())
-    w = sample_echoes(rng.ravel(), pw.ravel(), ext.ravel(), sub_index, seg_sub0, seg_off, seg_bin0, seg_len, L,
-                      sig, pad, bm, BOX_AS_GAUSSIAN, *edge_lattice(bm / sig))
-    return Waveforms(samples_w=w, seg_pulse=seg_pulse, seg_offset=seg_off, seg_bin0=seg_bin0, seg_len=seg_len,
-                     sub_row=sub_row, sub_seg=sub_seg, sub_index=sub_index, bin_m=bm, sigma_m=sig,
-                     seg_sub0=seg_sub0)
+    T, D, zmin = edge_lattice(bm / sig)
+    return WaveformParams(sigma=float(sig), pad=float(PAD_SIGMAS * sig), bin_m=float(bm), floor_w=float(floor_w),
+                          drop_w=float(drop_w), box_as_gauss=float(BOX_AS_GAUSSIAN), lattice_phi=T, lattice_pdf=D,
+                          lattice_zmin=float(zmin), noise_w=float(cfg.noise_power_w) if noise else 0.0,
+                          noise_key=np.uint64(noise_key))
 
 
-def add_noise(wf: Waveforms, noise: np.ndarray) -> Waveforms:
-    from dataclasses import replace
-
-    return replace(wf, samples_w=wf.samples_w + noise)
+def detection_params(cfg: WaveformConfig) -> DetectionParams:
+    """The chain's detection and timing constants."""
+    half, wlen_half = peak_windows_bins(cfg)
+    return DetectionParams(threshold_w=float(cfg.threshold_w), half=int(half), wlen_half=int(wlen_half),
+                           prominence_noise_w=float(cfg.noise_power_w), prominence_fraction=float(PROMINENCE_FRACTION),
+                           timing=int(TIMING_CODE[cfg.timing]), cfd_fraction=float(cfg.cfd_fraction))
 
 
 @dataclass(frozen=True)
@@ -155,22 +136,6 @@ class Echoes:
     range_m: np.ndarray  # (E,)
     amplitude_w: np.ndarray  # (E,) interpolated peak of the waveform
     seg: np.ndarray  # (E,) segment
-
-
-def detect(wf: Waveforms, cfg: WaveformConfig) -> Echoes:
-    """Threshold, non-maximum suppression within +-FWHM/2 and prominence >= max(3 noise sigma, 10 %
-    of the height) inside each segment (ripple on a smeared echo is not a second return), then the
-    three-point Gaussian (log-parabola) interpolation of amplitude and the range by cfg.timing."""
-    from hdtsim.lidarsim._kernels import find_peaks
-
-    if len(wf.samples_w) == 0:
-        z = np.zeros(0, np.int64)
-        return Echoes(z, np.zeros(0), np.zeros(0), z)
-    half, wlen_half = peak_windows_bins(cfg)
-    row, rng, amp, seg, n = find_peaks(wf.samples_w, wf.seg_offset, wf.seg_len, wf.seg_bin0, wf.seg_pulse,
-                                       cfg.threshold_w, half, wlen_half, cfg.noise_power_w, PROMINENCE_FRACTION,
-                                       wf.bin_m, TIMING_CODE[cfg.timing], cfg.cfd_fraction, wf.sigma_m)
-    return Echoes(row=row[:n].copy(), range_m=rng[:n].copy(), amplitude_w=amp[:n].copy(), seg=seg[:n].copy())
 
 
 @dataclass(frozen=True)

@@ -3,8 +3,8 @@ import numba
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from lidar_helpers import exact_cfg, small_geometry, small_sections, static_pose_fn
-from hdtsim.lidarsim._kernels import power_extent, pulse_truth
+from lidar_helpers import (chain_on_subrays, exact_cfg, hand_scene, run_chain, small_geometry, small_sections,
+                           static_pose_fn)
 from hdtsim.lidarsim.config import RadiometryConfig
 from hdtsim.lidarsim.pattern import scan_pulses
 from hdtsim.lidarsim.scan import simulate_scan
@@ -34,12 +34,16 @@ def test_compiled_pose_equals_the_scipy_pose_per_pulse():
     assert np.abs(q - pose.rotation.as_quat()).max() < 1e-12
 
 
-def test_power_and_extent_kernel_equals_the_lidar_equation():
+def test_power_and_extent_of_a_subray_equal_the_lidar_equation():
+    """_echo.power_extent_one (the chain's lidar equation and cell extent, per hit sub-ray) against
+    waveform.received_power_w / cell_range_extent_m, ranges beyond the power gate included."""
+    from hdtsim.lidarsim._echo import power_extent_one
+    from hdtsim.lidarsim._tables import BeamParams
+
     rc = RadiometryConfig(atmosphere_extinction_per_km=0.3)
     rng = np.random.default_rng(3)
     P, N = 50, 7
     R = rng.uniform(5.0, 600.0, P * N)
-    R[::11] = np.inf
     cosi = rng.uniform(0.0, 1.0, P * N)
     part = rng.integers(0, 4, P * N).astype(np.int32)
     refl = np.array([0.0, 0.2, 0.5, 0.9])
@@ -47,35 +51,63 @@ def test_power_and_extent_kernel_equals_the_lidar_equation():
     cw = rng.uniform(1e-4, 1e-3, N)
     k_pow = rc.peak_power_w * (np.pi * rc.receiver_aperture_diameter_m ** 2 / 4) * rc.system_efficiency / np.pi
     gate = 500.0
-    pw, ext = power_extent(R, cosi, part, refl, w, cw, k_pow, 2e-3 * rc.atmosphere_extinction_per_km, gate, 200.0)
+    beam = BeamParams(offsets=np.zeros((N, 2)), weight=w, cell_width=cw, k_pow=k_pow,
+                      atm_k=2e-3 * rc.atmosphere_extinction_per_km, r_gate=gate, max_extent=200.0)
+    got = np.array([power_extent_one(R[i], cosi[i], refl[part[i]], i % N, beam) for i in range(P * N)])
+    pw, ext = got[:, 0], got[:, 1]
     want = received_power_w(np.tile(w, P), refl[part], cosi, R, rc)
     want = np.where(R <= gate, want, 0.0)
+    assert (R > gate).sum() > 10 and (pw[R > gate] == 0).all()
     np.testing.assert_allclose(pw, want, rtol=1e-13, atol=0)
     np.testing.assert_allclose(ext, cell_range_extent_m(R, cosi, np.tile(cw, P)), rtol=1e-13, atol=0)
 
 
-def test_pulse_truth_kernel_equals_the_unique_bookkeeping():
+def test_pulse_energy_split_of_the_chain_equals_the_unique_bookkeeping():
+    """The chain's per-pulse truth (_truth.pulse_parts, then compact_parts) on hand-built hits: sub-ray
+    j of pulse p on part part[p, j] (a plane of its own at range 50 + 10 part; 0: a miss), beam weights
+    w (random, then equal: tied shares): the part rows, shares, dominant / second part (a tie to the
+    smaller id), miss share and parts touched of numpy's unique bookkeeping; the boresight (sub-ray
+    0) hit, part and range."""
+    from hdtsim.lidarsim._truth import compact_parts
+    from hdtsim.lidarsim.beam import beam_layout
+    from hdtsim.lidarsim.config import WaveformConfig
+    from hdtsim.lidarsim.waveform import beam_params
+
     rng = np.random.default_rng(5)
     P, N = 300, 19
     part = rng.integers(0, 5, (P, N)).astype(np.int32)
     part[::7] = 3  # whole pulses on one part
     part[1::9] = 0  # whole misses
-    w = rng.uniform(0.01, 0.1, N)
-    w /= w.sum()
-    krow, kpart, frac, dom_id, dom_f, sec_id, sec_f, miss, n_parts = pulse_truth(part, w)
-    for p in range(P):
-        ids, inv = np.unique(part[p], return_inverse=True)
-        f = np.bincount(inv, w)
-        m = krow == p
-        np.testing.assert_array_equal(kpart[m], ids)
-        np.testing.assert_allclose(frac[m], f, rtol=1e-14)
-        hit = ids != 0
-        order = np.lexsort((ids[hit], -f[hit]))
-        hi, hf = ids[hit][order], f[hit][order]
-        assert n_parts[p] == hit.sum()
-        assert miss[p] == (f[~hit].sum() if (~hit).any() else 0.0)
-        assert (dom_id[p], dom_f[p]) == ((hi[0], hf[0]) if len(hi) else (0, 0.0))
-        assert (sec_id[p], sec_f[p]) == ((hi[1], hf[1]) if len(hi) > 1 else (0, 0.0))
+    w_random = rng.uniform(0.01, 0.1, N)
+    wcfg = WaveformConfig()
+    scene = hand_scene(planes=[((0.0, 0.0, 1.0), -(50.0 + 10 * k)) for k in range(1, 5)])
+    t = np.where(part > 0, 50.0 + 10 * part, np.inf)
+    ties = 0
+    for w in (w_random / w_random.sum(), np.full(N, 1.0 / N)):  # equal weights: equal shares, the tie rule
+        beam = beam_params(beam_layout(0.0, N, 1.5), RadiometryConfig(), wcfg)._replace(
+            offsets=np.zeros((N, 2)), weight=w)
+        res, _, _ = run_chain(scene, t, part - 1, beam, wcfg, cap_e=N)
+        krow, kpart, frac = compact_parts(res.slot_part, res.slot_weight, res.n_slots)
+        dom_id, dom_f, sec_id, sec_f = res.dominant_id, res.dominant_fraction, res.second_id, res.second_fraction
+        miss, n_parts = res.miss_fraction, res.n_parts
+        for p in range(P):
+            ids, inv = np.unique(part[p], return_inverse=True)
+            f = np.bincount(inv, w)
+            m = krow == p
+            np.testing.assert_array_equal(kpart[m], ids)
+            np.testing.assert_allclose(frac[m], f, rtol=1e-14)
+            hit = ids != 0
+            order = np.lexsort((ids[hit], -f[hit]))
+            hi, hf = ids[hit][order], f[hit][order]
+            ties += len(hf) > 1 and hf[0] == hf[1]
+            assert n_parts[p] == hit.sum()
+            assert miss[p] == (f[~hit].sum() if (~hit).any() else 0.0)
+            assert (dom_id[p], dom_f[p]) == ((hi[0], hf[0]) if len(hi) else (0, 0.0))
+            assert (sec_id[p], sec_f[p]) == ((hi[1], hf[1]) if len(hi) > 1 else (0, 0.0))
+        assert (res.bore_hit == (part[:, 0] > 0)).all() and (res.bore_part == part[:, 0]).all()
+        assert (res.bore_range == t[:, 0]).all()
+        assert np.isnan(res.bore_xyz[part[:, 0] == 0]).all()
+    assert ties > 10
 
 
 def test_results_do_not_depend_on_the_thread_count_or_the_coherent_flag():
@@ -101,89 +133,36 @@ def test_results_do_not_depend_on_the_thread_count_or_the_coherent_flag():
 
 
 def test_box_echo_samples_equal_the_closed_form():
-    """The lattice table of Phi on the box edges: the sampled echo equals
-    P s sqrt(2 pi) / a [Phi((r - R + a/2) / s) - Phi((r - R - a/2) / s)] to 1e-8 of its peak."""
+    """The lattice table of Phi on the box edges: the waveform the chain samples (recorded with
+    cap_wf) equals P s sqrt(2 pi) / a [Phi((r - R + a/2) / s) - Phi((r - R - a/2) / s)] to 1e-8 of its
+    peak, on the whole support [R - a/2 - 4s, R + a/2 + 4s]; a box narrower than s / 2, the Gaussian
+    of the same energy by its recurrence, likewise."""
     from scipy.special import ndtr
 
     from hdtsim.lidarsim.config import WaveformConfig
-    from hdtsim.lidarsim.waveform import build_waveforms
+    from hdtsim.lidarsim.waveform import bin_m, range_sigma_m
 
     cfg = WaveformConfig()
     rng = np.random.default_rng(8)
-    a = np.array([0.2, 0.5, 1.0, 3.0, 7.5, 40.0])
+    a = np.array([0.2, 0.5, 1.0, 3.0, 7.5, 40.0, 0.0, 0.05, 0.1])  # the last three: narrow, as Gaussians
     R = rng.uniform(100.0, 400.0, len(a))
-    wf = build_waveforms(R[:, None], np.full((len(a), 1), 1e-6), cfg, a[:, None])
-    s = wf.sigma_m
-    for g in range(len(wf.seg_len)):
-        i = wf.seg_pulse[g]
-        r = (wf.seg_bin0[g] + np.arange(wf.seg_len[g])) * wf.bin_m
-        got = wf.samples_w[wf.seg_offset[g]:wf.seg_offset[g] + wf.seg_len[g]]
+    cap = 1024
+    res, _, _ = chain_on_subrays(R[:, None], np.full((len(a), 1), 1e-6), cfg, a[:, None], cap_wf=cap)
+    s, bm = range_sigma_m(cfg), bin_m(cfg)
+    for i in range(len(a)):
+        n = res.n_wf[i]
+        assert 0 < n <= cap
+        k = res.wf_bin[i, :n]
+        assert (np.diff(k) == 1).all()  # one segment
+        assert k[0] * bm <= R[i] - a[i] / 2 - 4 * s and k[-1] * bm >= R[i] + a[i] / 2 + 4 * s
+        r = k * bm
+        got = res.wf[i, :n]
         if a[i] < 0.5 * s:  # sampled as a Gaussian of the same energy
             se = np.sqrt(s * s + a[i] ** 2 / 12)
             want = 1e-6 * s / se * np.exp(-0.5 * ((r - R[i]) / se) ** 2)
         else:
             want = 1e-6 * s * np.sqrt(2 * np.pi) / a[i] * (ndtr((r - R[i] + a[i] / 2) / s) - ndtr((r - R[i] - a[i] / 2) / s))
         assert np.abs(got - want).max() <= 1e-8 * want.max(), (a[i], np.abs(got - want).max() / want.max())
-
-
-def test_fused_chain_equals_the_array_kernels():
-    """lidarsim._fused.pulse_chain (per pulse: refine, lidar equation, waveform, peaks, truth) gives
-    what the array kernels give on the same Mitsuba hits (noise off): refine_hits, power_extent,
-    build_waveforms(skip_undetectable), detect, echo_truth and pulse_truth."""
-    from hdtsim.lidarsim._fused import pulse_chain
-    from hdtsim.lidarsim._kernels import beam_axes_mrf, echo_truth, refine_hits
-    from hdtsim.lidarsim.beam import beam_layout
-    from hdtsim.lidarsim.scan import chain_constants
-    from hdtsim.lidarsim.waveform import build_waveforms, detect
-
-    geom = small_geometry("analytic")
-    cfg = exact_cfg(beam={"divergence_mrad": 3.0, "n_subrays": 19},
-                    scan={"samples_per_line": 80, "lines_per_frame": 40, "line_period_s": 80 / 8000})
-    fn = static_pose_fn([-6.0, 2.5, 215.0], 0.0, 0.0)
-    pulses = scan_pulses(cfg.scan, 0.0, 40 * 80 / 8000 - 1e-6)
-    P = len(pulses)
-    lay = beam_layout(cfg.beam.divergence_mrad * 1e-3, cfg.beam.n_subrays, cfg.beam.truncation)
-    N = lay.n
-    pose = fn(pulses.t)
-    R = pose.rotation.as_matrix().reshape(P, 3, 3)
-    org = np.ascontiguousarray(np.broadcast_to(pose.translation_m, (P, 3)), dtype=float)
-    B, A, E, beams32 = beam_axes_mrf(pulses.az_cmd_rad, pulses.el_cmd_rad, R, org,
-                                     np.asarray(geom.bundle.origin_mrf_m, float))
-    scene, det = chain_constants(cfg, geom, lay, np.uint64(0))
-    off = scene[10]
-    t32, shape, prim = geom.trace_beams(beams32, off)
-    pid = np.arange(P, dtype=np.int64)
-    (n_echo, e_rng, e_amp, e_part, e_frac, e_tr, e_xyz, b_hit, b_rng, b_part, b_xyz,
-     nk, kp, kf, dom_id, dom_f, sec_id, sec_f, miss, n_parts) = pulse_chain(
-        np.arange(P, dtype=np.int64), org, B, A, E, t32, shape, prim, *scene, pid, *det, 8)
-
-    # the array path on the same hits
-    d = B[:, None, :] + off[None, :, 0, None] * A[:, None, :] + off[None, :, 1, None] * E[:, None, :]
-    d = (d / np.linalg.norm(d, axis=2, keepdims=True)).reshape(-1, 3)
-    hit, rng, part, cosi, pt = refine_hits(org, d, t32, shape, prim, *scene[:8], scene[8], N)
-    k_pow, atm_k, r_gate, max_ext = scene[13:17]
-    pw, ext = power_extent(rng, cosi, part, scene[9], lay.weight, lay.cell_width_rad, k_pow, atm_k, r_gate, max_ext)
-    wf = build_waveforms(rng.reshape(P, N), pw.reshape(P, N), cfg.waveform, ext.reshape(P, N),
-                         skip_undetectable=True)
-    ech = detect(wf, cfg.waveform)
-    seg0 = np.searchsorted(ech.seg, np.arange(len(wf.seg_len) + 1))
-    t_part, t_frac, t_rng, t_xyz = echo_truth(wf.sub_index, wf.seg_sub0, rng, pw, part, pt, seg0, ech.range_m)
-
-    assert n_echo.max() <= 8 and len(ech.row) > 1000
-    assert (np.bincount(ech.row, minlength=P) == n_echo).all()
-    assert (n_echo >= 2).sum() > 10  # pulses straddling an edge, split into two echoes
-    valid = np.arange(8)[None, :] < n_echo[:, None]
-    np.testing.assert_allclose(e_rng[valid], ech.range_m, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(e_amp[valid], ech.amplitude_w, rtol=1e-9, atol=0)
-    assert (e_part[valid] == t_part).all()
-    np.testing.assert_allclose(e_frac[valid], t_frac, rtol=0, atol=1e-9)  # directions differ by ulps
-    np.testing.assert_allclose(e_tr[valid], t_rng, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(e_xyz[valid], t_xyz, rtol=0, atol=1e-9)
-    assert (b_hit == hit[::N]).all() and (b_part == part[::N]).all()
-    np.testing.assert_allclose(b_rng[b_hit], rng[::N][b_hit], rtol=0, atol=1e-9)
-    want = pulse_truth(part.reshape(P, N), lay.weight)
-    for got, w in zip((dom_id, dom_f, sec_id, sec_f, miss, n_parts), want[-6:]):
-        np.testing.assert_allclose(got, w, rtol=0, atol=1e-12)
 
 
 def test_counter_normals_are_standard_normal_and_independent():

@@ -1,28 +1,28 @@
-"""Waveform, detection and the lidar equation against closed forms."""
+"""Waveform, detection and the lidar equation against closed forms: the production chain
+(lidarsim._fused.pulse_chain) on hand-built scenes and hits (lidar_helpers.chain_on_subrays,
+run_chain)."""
 import numpy as np
 import pytest
 
+from lidar_helpers import chain_on_subrays, hand_scene, run_chain
 from hdtsim.lidarsim.config import RadiometryConfig, WaveformConfig
-from hdtsim.lidarsim.waveform import (C_M_S, bin_m, build_waveforms, detect, range_sigma_m, received_power_w,
-                               select_returns)
+from hdtsim.lidarsim.waveform import C_M_S, bin_m, range_sigma_m, received_power_w
 
 CFG = WaveformConfig(noise_power_w=0.0, range_noise_m=0.0)
 
 
-def _returns(ranges, powers, cfg=CFG, extents=None):
+def _returns(ranges, powers, cfg=CFG, extents=None, cap_wf=0):
+    """(ChainResult, Echoes, Returns) of pulses whose sub-rays' ranges, powers and cell extents are given."""
     r = np.atleast_2d(np.asarray(ranges, float))
     p = np.atleast_2d(np.asarray(powers, float))
     a = None if extents is None else np.atleast_2d(np.asarray(extents, float))
-    wf = build_waveforms(r, p, cfg, a)
-    ech = detect(wf, cfg)
-    ret = select_returns(ech, cfg)
-    return wf, ech, ret
+    return chain_on_subrays(r, p, cfg, a, cap_wf=cap_wf)
 
 
 def test_single_echo_range_is_exact_at_any_sub_bin_position():
     rng = np.random.default_rng(3)
     R = rng.uniform(5, 495, 2000)
-    wf, ech, ret = _returns(R[:, None], np.full((2000, 1), 1e-6))
+    _, ech, ret = _returns(R[:, None], np.full((2000, 1), 1e-6))
     assert len(ret.row) == 2000
     np.testing.assert_allclose(ech.range_m[ret.echo], R[ret.row], atol=1e-9)
     np.testing.assert_allclose(ech.amplitude_w[ret.echo], 1e-6, rtol=1e-9)
@@ -30,9 +30,14 @@ def test_single_echo_range_is_exact_at_any_sub_bin_position():
 
 def test_echo_energy_is_kept_for_any_cell_extent():
     sig = range_sigma_m(CFG)
+    # a threshold low enough that the chain samples the 20 m box (peak 4e-8 W): an echo that cannot
+    # reach the threshold is not sampled at all
+    cfg = CFG.model_copy(update={"threshold_w": 1e-8})
     for a in (0.0, 0.1, 0.5, 3.0, 20.0):
-        wf, _, _ = _returns([[100.0]], [[1e-6]], extents=[[a]])
-        assert wf.samples_w.sum() * bin_m(CFG) == pytest.approx(1e-6 * sig * np.sqrt(2 * np.pi), rel=2e-3)
+        res, _, _ = _returns([[100.0]], [[1e-6]], cfg, extents=[[a]], cap_wf=1024)
+        n = res.n_wf[0]
+        assert 0 < n <= 1024
+        assert res.wf[0, :n].sum() * bin_m(CFG) == pytest.approx(1e-6 * sig * np.sqrt(2 * np.pi), rel=2e-3)
 
 
 def _predicted_peaks(ranges, powers, cfg):
@@ -60,16 +65,26 @@ def test_two_depths_split_or_blend_as_the_waveform_predicts(dz, timing):
     fwhm_m = C_M_S * CFG.pulse_fwhm_ns * 1e-9 / 2
     cfg = CFG.model_copy(update={"timing": timing})
     ranges, powers = [200.0, 200.0 + dz], [3e-7, 2e-7]
-    _, ech, ret = _returns([ranges], [powers], cfg)
+    res, ech, ret = _returns([ranges], [powers], cfg)
     pred = _predicted_peaks(ranges, powers, cfg)
     got = ech.range_m[ret.echo]
     assert len(got) == len(pred)
     np.testing.assert_allclose(got, pred, atol=0.01 if len(pred) == 1 else 0.005)
+    # the echo truth: the sub-ray on part 1 (the near plane) and the one on part 2
+    part, frac = res.echo_part[0, :len(got)], res.echo_fraction[0, :len(got)]
+    true_r, xyz = res.echo_true_range[0, :len(got)], res.echo_xyz[0, :len(got)]
     if dz > 1.5 * fwhm_m:
         assert len(got) == 2
         np.testing.assert_allclose(got, ranges, atol=0.005)
+        assert list(part) == [1, 2]
+        np.testing.assert_allclose(frac, 1.0, rtol=1e-12)
+        np.testing.assert_allclose(true_r, ranges, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(xyz, [[0.0, 0.0, r] for r in ranges], rtol=0, atol=1e-9)
     if dz < 0.5 * fwhm_m:
         assert len(got) == 1 and ranges[0] < got[0] < ranges[1]
+        assert part[0] == 1  # the larger power share
+        assert frac[0] == pytest.approx(0.6, rel=1e-12)
+        assert true_r[0] == pytest.approx(np.dot(powers, ranges) / sum(powers), abs=1e-9)
 
 
 def test_modes_first_last_strongest():
@@ -116,23 +131,29 @@ def test_isolated_flat_echo_gives_the_exact_range_with_every_discriminator(timin
     P = 10 ** rng.uniform(np.log10(1.2 * CFG.threshold_w), -4, 2000)
     for f in ((0.2, 0.5, 0.8) if timing == "cfd" else (0.5,)):
         cfg = CFG.model_copy(update={"timing": timing, "cfd_fraction": f})
-        _, ech, ret = _returns(R[:, None], P[:, None], cfg)
+        res, ech, ret = _returns(R[:, None], P[:, None], cfg)
         assert len(ret.row) == 2000
         assert np.abs(ech.range_m[ret.echo] - R[ret.row]).max() < 1e-6  # (measured ~1e-12)
         np.testing.assert_allclose(ech.amplitude_w[ret.echo], P[ret.row], rtol=1e-9)
+        assert res.bore_hit.all() and (res.bore_part == np.arange(1, 2001)).all()
+        np.testing.assert_allclose(res.bore_range, R, rtol=1e-15, atol=0)
 
 
 K_POW = 2000.0 * (np.pi * 0.05 ** 2 / 4) * 0.5 / np.pi  # P_t A_r eta / pi (RadiometryConfig defaults)
 
 
-def _simulated(t, cosi, cfg, n=19, div=2e-3, trunc=1.5):
-    """The simulator's waveform path for one pulse whose sub-ray ranges / incidences are given."""
+def _simulated(scene, t, cfg, n=19, div=2e-3, trunc=1.5):
+    """The simulator's chain for one pulse from the origin along +z whose sub-rays (the beam layout's)
+    hit shape 0 of `scene` at the distances t (as Mitsuba would report them: the chain re-solves each
+    hit in float64, then the lidar equation (RadiometryConfig defaults), cell extents, waveform,
+    detection)."""
     from hdtsim.lidarsim.beam import beam_layout
-    from hdtsim.lidarsim.waveform import cell_range_extent_m
+    from hdtsim.lidarsim.waveform import beam_params
 
     L = beam_layout(div, n, trunc)
-    p = K_POW * L.weight * 0.5 * cosi / t ** 2
-    _, ech, ret = _returns(t[None], p[None], cfg, extents=cell_range_extent_m(t, cosi, L.cell_width_rad)[None])
+    beam = beam_params(L, RadiometryConfig(), cfg)
+    assert beam.k_pow == pytest.approx(K_POW, rel=1e-15)
+    _, ech, ret = run_chain(scene, t[None], np.zeros((1, L.n), np.int64), beam, cfg)
     assert len(ret.row) == 1
     return ech.range_m[ret.echo][0]
 
@@ -197,8 +218,9 @@ def test_tilted_plane_cfd_is_nearer_than_the_peak_as_the_gaussian_beam_predicts(
 
     dc, wc = _continuous_beam_dirs()
     peak_a, cfd_a, le_a = _analytic_discriminators(*plane(dc)[:1], wc, plane(dc)[1], CFG)
-    t, cosi = plane(_subray_dirs())
-    got = {tm: _simulated(t, cosi, CFG.model_copy(update={"timing": tm})) for tm in TIMINGS}
+    scene = hand_scene(planes=[(nrm, -R * np.cos(a))], reflectance=[0.0, 0.5])
+    t, _ = plane(_subray_dirs())
+    got = {tm: _simulated(scene, t, CFG.model_copy(update={"timing": tm})) for tm in TIMINGS}
     s, sb = range_sigma_m(CFG), R * np.tan(a) * 2e-3 / 4
     first_order = R - (np.hypot(s, sb) - s) * np.sqrt(2 * np.log(2))
     assert cfd_a == pytest.approx(first_order, abs=0.01 * (R - first_order) + 2e-3)
@@ -231,8 +253,9 @@ def test_sphere_filling_the_beam_cfd_is_nearer_than_the_peak(Rs, inc_deg, R):
     dc, wc = _continuous_beam_dirs()
     tc, cc = sphere(dc)
     peak_a, cfd_a, le_a = _analytic_discriminators(tc, wc, cc, CFG)
-    t, cosi = sphere(_subray_dirs())
-    got = {tm: _simulated(t, cosi, CFG.model_copy(update={"timing": tm})) for tm in TIMINGS}
+    scene = hand_scene(spheres=[(c, Rs)], reflectance=[0.0, 0.5])
+    t, _ = sphere(_subray_dirs())
+    got = {tm: _simulated(scene, t, CFG.model_copy(update={"timing": tm})) for tm in TIMINGS}
     assert got["peak"] == pytest.approx(peak_a, abs=3e-3)
     assert got["cfd"] == pytest.approx(cfd_a, abs=2e-3)
     assert got["leading_edge"] == pytest.approx(le_a, abs=1e-2)
