@@ -6,7 +6,8 @@
     hdtsim regress DIR --baseline BASELINE.parquet [--tolerances FILE] [--save-baseline]
 
 Exit status: 0 success; 1 failed cases (campaign) or a degradation beyond tolerance (regress);
-2 a bad configuration; 3 another campaign process holds DIR.
+2 a bad configuration, or DIR holds another campaign (without --overwrite); 3 another campaign
+process holds DIR.
 """
 from __future__ import annotations
 
@@ -82,9 +83,12 @@ def run_cmd(file: Path = typer.Argument(..., help="Campaign file (YAML)."),
             dry_run: bool = typer.Option(False, "--dry-run", help="List the cases and exit."),
             quiet: bool = typer.Option(False, "--quiet", help="No progress bar (failures are still printed)."),
             prewarm: bool = typer.Option(True, "--prewarm/--no-prewarm",
-                                         help="Build each distinct target once before dispatching the cases.")) -> None:
+                                         help="Build each distinct target once before dispatching the cases."),
+            overwrite: bool = typer.Option(False, "--overwrite",
+                                           help="Replace what DIR holds when it is another campaign (refused "
+                                                "without it).")) -> None:
     """Run (or resume) every case of a campaign; writes DIR/results.parquet."""
-    from hdtsim.campaign.executor import CampaignLocked, run_campaign
+    from hdtsim.campaign.executor import CampaignLocked, CampaignMismatch, run_campaign
     from hdtsim.campaign.sweep import load_and_expand
 
     try:
@@ -98,9 +102,13 @@ def run_cmd(file: Path = typer.Argument(..., help="Campaign file (YAML)."),
         return
     prog = _Progress(quiet)
     try:
-        summary = run_campaign(exp, out, workers=workers, scheduler=scheduler, progress=prog, prewarm=prewarm)
+        summary = run_campaign(exp, out, workers=workers, scheduler=scheduler, progress=prog, prewarm=prewarm,
+                               overwrite=overwrite)
     except CampaignLocked as exc:
         _fail(exc, 3)
+    except CampaignMismatch as exc:
+        prog.close()
+        _fail(exc, 2)
     finally:
         prog.close()
     typer.echo(f"{summary.n_cases} cases: {summary.n_ok} ok ({summary.n_already_done} done before), "

@@ -33,6 +33,9 @@ def _root(version: bool = typer.Option(False, "--version", "-V", callback=_versi
 ScenarioArg = typer.Argument("hdt1b", help="A built-in scenario name (see `hdtsim scenarios`) or a YAML path.")
 SetOpt = typer.Option(None, "--set", help="Override a field: a.b.c=value (repeatable).")
 SeedOpt = typer.Option(None, "--seed", help="Run seed (overrides the scenario's).")
+OverwriteOpt = typer.Option(False, "--overwrite",
+                            help="Replace a run directory that holds something else (another configuration or "
+                                 "seed, an incomplete run, other files) whole; without it such an --out is refused.")
 
 
 def _fail(exc: Exception, code: int = 2) -> None:
@@ -75,35 +78,62 @@ def schema() -> None:
 @app.command()
 def target(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out", help="Run directory."),
            set_: Optional[List[str]] = SetOpt, seed: Optional[int] = SeedOpt,
-           no_cache: bool = typer.Option(False, "--no-cache", help="Rebuild even if a cached build exists.")) -> None:
+           no_cache: bool = typer.Option(False, "--no-cache", help="Rebuild even if a cached build exists."),
+           overwrite: bool = OverwriteOpt) -> None:
     """Build the target: truth/target.{step,ply,json} and sensors/survey.csv."""
-    from hdtsim.core.rundir import RunDir
-    from hdtsim.targets.build import build_target_into_run
-
     sc = load(scenario, set_, seed)
-    run = RunDir(out)
-    t0 = time.perf_counter()
-    res = build_target_into_run(sc.target, run, sc.seed, use_cache=not no_cache)
-    tess = res.document["build"]["tessellation"]
-    run.write_manifest(config=sc.to_dict(), seed=sc.seed, stage="target",
-                       timings_s={"target": time.perf_counter() - t0},
-                       extra={"target_key": res.key, "target_cached": res.cached})
-    typer.echo(f"target {res.key} ({'cached' if res.cached else 'built'} in {res.seconds:.2f} s): "
-               f"{len(res.truth.hemi_ids)} hemispheres, {len(res.truth.board_ids)} boards, "
-               f"{len(res.truth.light_ids)} lights, {tess['n_triangles']} triangles, "
+    res = _run_scenario(sc, out, stages=["target"], use_cache=not no_cache, manifest_stage="target",
+                        overwrite=overwrite, command=_command_line(), progress=_notes_only)
+    tres = res.context.target
+    tess = tres.document["build"]["tessellation"]
+    typer.echo(f"target {tres.key} ({'cached' if tres.cached else 'built'} in {tres.seconds:.2f} s): "
+               f"{len(tres.truth.hemi_ids)} hemispheres, {len(tres.truth.board_ids)} boards, "
+               f"{len(tres.truth.light_ids)} lights, {tess['n_triangles']} triangles, "
                f"max deviation {tess['max_deviation_m'] * 1000:.2f} mm (tolerance {tess['tolerance_m'] * 1000:.1f} mm)")
-    typer.echo(f"wrote {run.root}")
+    typer.echo(f"wrote {res.run.root}")
+
+
+def _run_scenario(sc, out: Path, **kw):
+    """campaign.runner.run_scenario; a configuration that fails inside a stage, or an --out that cannot
+    take the run, is one `error:` line and exit 2 (nothing is written to OUT)."""
+    from hdtsim.campaign.runner import run_scenario
+    from hdtsim.core.rundir import RunDirError
+
+    try:
+        return run_scenario(sc, out, **kw)
+    except (ConfigError, RunDirError) as exc:
+        _fail(exc)
+
+
+def _command_line() -> str:
+    return " ".join(["hdtsim", *sys.argv[1:]])[:300]
+
+
+def _notes_only(msg: str) -> None:
+    if msg.startswith("note: "):
+        typer.echo(msg, err=True)
 
 
 @app.command()
 def run(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out", help="Run directory."),
         set_: Optional[List[str]] = SetOpt, seed: Optional[int] = SeedOpt,
-        quiet: bool = typer.Option(False, "--quiet", help="No progress output.")) -> None:
-    """Run every stage of the chain on a scenario; manifest.json is written last."""
-    from hdtsim.campaign.runner import run_scenario
+        quiet: bool = typer.Option(False, "--quiet", help="No progress output."),
+        stages: Optional[str] = typer.Option(None, "--stages",
+                                             help="Only these stages (comma-separated) and those they need."),
+        overwrite: bool = OverwriteOpt) -> None:
+    """Run every stage of the chain on a scenario (or --stages); the run is written in OUT.partial/ and
+    put in place of OUT, manifest.json included, by one rename."""
+    from hdtsim.campaign.runner import stage_names
 
     sc = load(scenario, set_, seed)
-    res = run_scenario(sc, out, progress=None if quiet else typer.echo)
+    chosen = None
+    if stages is not None:
+        chosen = [x.strip() for x in stages.split(",") if x.strip()]
+        unknown = [x for x in chosen if x not in stage_names()]
+        if unknown or not chosen:
+            _fail(ConfigError([("--stages", f"unknown stages {unknown} (known: {', '.join(stage_names())})")]))
+    res = _run_scenario(sc, out, stages=chosen, progress=_notes_only if quiet else typer.echo, overwrite=overwrite,
+                        command=_command_line())
     if not quiet:
         total = sum(res.timings_s.values())
         typer.echo(f"run complete in {total:.1f} s: {res.run.root} (manifest {res.run.manifest_path})")
@@ -118,14 +148,16 @@ def validate(run_dir: Path = typer.Argument(..., help="A run directory with prod
              scenario: Optional[str] = typer.Option(None, "--scenario",
                                                     help="Scenario for the thresholds (default: the run's manifest)."),
              set_: Optional[List[str]] = SetOpt) -> None:
-    """Grade a run's products against its exact truth: validation/metrics.json, report.html, figures/."""
+    """Grade a run's products against its exact truth: validation/metrics.json, report.html, figures/.
+    Refuses products that are not the ones the manifest records (changed, added, made from other inputs)."""
+    from hdtsim.campaign.runner import validate_run_dir
     from hdtsim.campaign.scenario import Scenario
     from hdtsim.core.rundir import RunDir
-    from hdtsim.validation.stage import validate_and_report
 
-    run = RunDir(run_dir)
+    run = _existing_run_dir(run_dir, "validate")
     if not run.is_complete():
         _fail(ValueError(f"{run_dir}: no manifest.json (not a complete run directory)"))
+    manifest = _user_error(run.read_manifest)
     if scenario is not None:
         sc = load(scenario, set_)
     else:
@@ -134,79 +166,83 @@ def validate(run_dir: Path = typer.Argument(..., help="A run directory with prod
         from pydantic import ValidationError
 
         try:
-            sc = Scenario.model_validate(apply_overrides(run.read_manifest()["config"], set_ or []))
+            sc = Scenario.model_validate(apply_overrides(manifest["config"], set_ or []))
         except ValidationError as exc:
             _fail(ConfigError(format_validation_error(exc), source=str(run.manifest_path)))
         except ConfigError as exc:
             _fail(exc)
-    t0 = time.perf_counter()
-    m = validate_and_report(run, sc)
-    run.write_manifest(config=sc.to_dict(), seed=sc.seed, stage="validate",
-                       timings_s={"validate": time.perf_counter() - t0})
+    res = _user_error(validate_run_dir, RunDir(run_dir), sc, manifest, command=_command_line())
+    for note in res.notes:
+        typer.echo(f"note: {note}", err=True)
+    m = res.extra["validation_metrics"]
     n = m["hazards"].get("n_true")
     found = {k: v.get("n_detected") for k, v in m["hazards"].items() if isinstance(v, dict) and "n_detected" in v}
     typer.echo(f"hazards: {n} true; detected {found}")
-    typer.echo(f"report: {run.validation / 'report.html'}")
+    typer.echo(f"report: {res.run.validation / 'report.html'}")
+
+
+def _user_error(fn, *args, **kw):
+    """fn(*args, **kw); a damaged, stale or busy run directory or a refused plug-in is one `error:` line
+    and exit 2."""
+    from hdtsim.core.rundir import RunDirError
+    from hdtsim.pipeline.plugins import PluginError
+
+    try:
+        return fn(*args, **kw)
+    except (RunDirError, PluginError, ConfigError) as exc:
+        _fail(exc)
+
+
+def _existing_run_dir(run_dir: Path, stage: str):
+    """The run directory a stage works on in place: it must exist, and not be a staging directory."""
+    from hdtsim.core.rundir import PARTIAL_SUFFIX, RunDir, read_partial_marker
+
+    if not run_dir.exists():
+        _fail(FileNotFoundError(f"{run_dir}: no such run directory"))
+    if not run_dir.is_dir():
+        _fail(NotADirectoryError(f"{run_dir}: not a directory"))
+    run = RunDir(run_dir)
+    if run.is_staging():
+        info = read_partial_marker(run_dir)
+        name = run_dir.name[:-len(PARTIAL_SUFFIX)] if run_dir.name.endswith(PARTIAL_SUFFIX) else run_dir.name
+        _fail(ValueError(f"{run_dir}: the staging directory of an hdtsim command that has not finished "
+                         f"(pid {info.get('pid', '?')}: {info.get('command') or 'unknown command'}), an incomplete "
+                         f"run: {stage} refuses it; rerun that command to complete {name}"))
+    return run
 
 
 @app.command()
 def simulate(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out", help="Run directory."),
              set_: Optional[List[str]] = SetOpt, seed: Optional[int] = SeedOpt,
-             no_cache: bool = typer.Option(False, "--no-cache", help="Rebuild the target even if cached.")) -> None:
+             no_cache: bool = typer.Option(False, "--no-cache", help="Rebuild the target even if cached."),
+             overwrite: bool = OverwriteOpt) -> None:
     """Build the target and simulate the instrumented sled: truth/trajectory.parquet, truth/alignment.json,
     sensors/{imu,ldm,accel}.parquet, sensors/{timing,alignment}.json."""
-    from hdtsim.core.rundir import RunDir
-    from hdtsim.sled.simulate import simulate_sled, write_sled_run
-    from hdtsim.targets.build import build_target_into_run
-    from hdtsim.targets.truth import build_truth
-
     sc = load(scenario, set_, seed)
     t0 = time.perf_counter()
-    # compute the sled run first (from the analytic target model): a profile that cannot fit the
-    # track fails before anything is written
-    try:
-        res = simulate_sled(sc.sled, sc.instruments, build_truth(sc.target), sc.seed)
-    except ConfigError as exc:
-        _fail(exc)
-    t_sled = time.perf_counter() - t0
-    run = RunDir(out)
-    t1 = time.perf_counter()
-    tres = build_target_into_run(sc.target, run, sc.seed, use_cache=not no_cache)
-    t_target = time.perf_counter() - t1
-    t2 = time.perf_counter()
-    write_sled_run(run, res, sc.sled)
-    t_write = time.perf_counter() - t2
-    run.write_manifest(config=sc.to_dict(), seed=sc.seed, stage="simulate",
-                       timings_s={"target": t_target, "sled": t_sled, "sled_write": t_write,
-                                  **{f"sled.{k}": v for k, v in res.seconds.items()}},
-                       extra={"target_key": tres.key, "target_cached": tres.cached, "sled_facts": res.facts,
-                              "sled_events_s": dict(res.trajectory.events)})
-    f = res.facts
+    res = _run_scenario(sc, out, stages=["simulate"], use_cache=not no_cache, manifest_stage="simulate",
+                        overwrite=overwrite, command=_command_line(), progress=_notes_only)
+    sled = res.context.sled_run
+    f = sled.facts
     typer.echo(f"sled: peak {f['peak_speed_m_s']:.2f} m/s, {f['speed_at_window_start_m_s']:.2f} m/s at the window start, "
-               f"rest at z = {f['rest_position_z_m']:.1f} m; {len(res.imu['t_s'])} IMU, {len(res.ldm['t_s'])} LDM, "
-               f"{len(res.qflex['t_s'])} accelerometer samples ({t_sled:.2f} s)")
-    typer.echo(f"wrote {run.root}")
+               f"rest at z = {f['rest_position_z_m']:.1f} m; {len(sled.imu['t_s'])} IMU, {len(sled.ldm['t_s'])} LDM, "
+               f"{len(sled.qflex['t_s'])} accelerometer samples ({time.perf_counter() - t0:.2f} s)")
+    typer.echo(f"wrote {res.run.root}")
 
 
 @app.command()
 def scan(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out", help="Run directory."),
          set_: Optional[List[str]] = SetOpt, seed: Optional[int] = SeedOpt,
          no_cache: bool = typer.Option(False, "--no-cache", help="Rebuild the target even if cached."),
-         las: bool = typer.Option(False, "--las", help="Also write sensors/lidar.las (whole run, LIDAR frame).")) -> None:
+         las: bool = typer.Option(False, "--las", help="Also write sensors/lidar.las (whole run, LIDAR frame)."),
+         overwrite: bool = OverwriteOpt) -> None:
     """Scan the target with the LIDAR from the exact sled trajectory: sensors/lidar.parquet,
     truth/lidar_truth.parquet (+ lidar_returns_truth, lidar_truth_parts)."""
-    from hdtsim.campaign.runner import run_scenario
-
     sc = load(scenario, set_, seed)
     t0 = time.perf_counter()
-    res = run_scenario(sc, out, stages=["scan"], use_cache=not no_cache, manifest_stage="scan")
+    res = _run_scenario(sc, out, stages=["scan"], use_cache=not no_cache, manifest_stage="scan", overwrite=overwrite,
+                        options={"las": las}, command=_command_line(), progress=_notes_only)
     run, info = res.run, res.extra["lidar"]
-    if las:
-        from hdtsim.lidarsim.io import write_las
-
-        write_las(run.sensors / "lidar.las", res.context["lidar"].record.returns)
-        run.write_manifest(config=sc.to_dict(), seed=sc.seed, stage="scan", timings_s=res.timings_s,
-                           extra={"stages_run": ["target", "scan"], **res.extra})
     typer.echo(f"lidar: {info['pulses']} pulses x {info['subrays_per_pulse']} sub-rays, {info['returns']} returns, "
                f"{info['frames']} frames, {info['scans_of_target']} scans of the target "
                f"({time.perf_counter() - t0:.2f} s)")
@@ -216,14 +252,14 @@ def scan(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out", hel
 @app.command()
 def digicam(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out", help="Run directory."),
             set_: Optional[List[str]] = SetOpt, seed: Optional[int] = SeedOpt,
-            no_cache: bool = typer.Option(False, "--no-cache", help="Rebuild the target even if cached.")) -> None:
+            no_cache: bool = typer.Option(False, "--no-cache", help="Rebuild the target even if cached."),
+            overwrite: bool = OverwriteOpt) -> None:
     """Build the target, simulate the sled and render the digicam: sensors/digicam/ (frames, calibration
     views, frames.parquet) and truth/digicam_truth.parquet."""
-    from hdtsim.campaign.runner import run_scenario
-
     sc = load(scenario, set_, seed)
     t0 = time.perf_counter()
-    res = run_scenario(sc, out, stages=["digicam"], use_cache=not no_cache, manifest_stage="digicam")
+    res = _run_scenario(sc, out, stages=["digicam"], use_cache=not no_cache, manifest_stage="digicam",
+                        overwrite=overwrite, command=_command_line(), progress=_notes_only)
     dres = res.context["digicam"]
     total = time.perf_counter() - t0
     fr = dres.seconds.get("digicam.frames", 0.0)
@@ -232,18 +268,24 @@ def digicam(scenario: str = ScenarioArg, out: Path = typer.Option(..., "--out", 
     typer.echo(f"wrote {res.run.root}")
 
 
-def _pipeline_config(run_root: Path, scenario: Optional[str], overrides: Optional[List[str]]):
+def _pipeline_config(run_root: Path, scenario: Optional[str], overrides: Optional[List[str]],
+                     trust_plugins: bool = False):
     """The pipeline section: from --scenario (with --set), else from RUN/manifest.json's resolved
-    config (with --set pipeline.x=... applied), else the defaults."""
+    config (with --set pipeline.x=... applied), else the defaults. A plug-in (`impl:
+    package.module:callable`) named by the run's manifest, not by the user (--scenario, --set), is
+    refused unless --trust-plugins: processing someone else's run must not run code the user did not
+    ask for."""
     from hdtsim.campaign.scenario import apply_overrides
     from hdtsim.core.config import format_validation_error
     from hdtsim.core.rundir import RunDir
     from hdtsim.pipeline.config import PipelineConfig
+    from hdtsim.pipeline.plugins import check_trusted
     from pydantic import ValidationError
 
     if scenario is not None:
         return load(scenario, overrides).pipeline, "scenario " + scenario
-    manifest = RunDir(run_root).read_manifest()
+    run = RunDir(run_root)
+    manifest = run.read_manifest() if run.is_complete() else {}
     raw = {"pipeline": dict(manifest.get("config", {}).get("pipeline") or {})}
     source = f"{run_root}/manifest.json" if manifest else "defaults (no manifest.json)"
     bad = [o for o in overrides or [] if not o.strip().startswith("pipeline.")]
@@ -252,11 +294,14 @@ def _pipeline_config(run_root: Path, scenario: Optional[str], overrides: Optiona
                           source="--set"))
     try:
         raw = apply_overrides(raw, overrides or [])
-        return PipelineConfig.model_validate(raw["pipeline"]), source
+        cfg = PipelineConfig.model_validate(raw["pipeline"])
     except ConfigError as exc:
         _fail(exc)
     except ValidationError as exc:
         _fail(ConfigError(format_validation_error(exc, prefix="pipeline"), source=source))
+    if not trust_plugins:
+        check_trusted(cfg, [o.split("=", 1)[0].strip() for o in overrides or []], source=str(run.manifest_path))
+    return cfg, source
 
 
 @app.command()
@@ -265,31 +310,32 @@ def process(run_dir: Path = typer.Argument(..., help="Run directory (its sensors
                                                    help="Take the pipeline section from this scenario instead of "
                                                         "RUN/manifest.json."),
             set_: Optional[List[str]] = SetOpt,
-            quiet: bool = typer.Option(False, "--quiet", help="No progress output.")) -> None:
+            quiet: bool = typer.Option(False, "--quiet", help="No progress output."),
+            trust_plugins: bool = typer.Option(False, "--trust-plugins",
+                                               help="Import the plug-in modules (impl: package.module:callable) "
+                                                    "that RUN/manifest.json names; without it they are refused.")) -> None:
     """Run the detection chain on a run's recordings: products/traj_<name>.parquet, points_<name>.parquet,
-    maps_<name>.npz, site_<name>.json, attitude_frames.parquet, calibration.json, process.json."""
-    from hdtsim.core.rundir import RunDir
-    from hdtsim.pipeline.process import process as run_process
+    maps_<name>.npz, site_<name>.json, attitude_frames.parquet, calibration.json, process.json.
+    products/ is rewritten whole (through RUN.partial/, one rename); what needs a missing input is
+    skipped and said; a damaged input is refused naming the file and the stage that writes it."""
+    from hdtsim.campaign.runner import process_run_dir
 
-    if not (run_dir / "sensors").is_dir():
-        _fail(FileNotFoundError(f"{run_dir}: no sensors/ directory"))
-    cfg, source = _pipeline_config(run_dir, scenario, set_)
-    run = RunDir(run_dir)
-    t0 = time.perf_counter()
-    res = run_process(run, cfg, progress=None if quiet else (lambda m: typer.echo(f"[process] {m}")))
-    total = time.perf_counter() - t0
-    manifest = run.read_manifest()
-    config = dict(manifest.get("config") or {})
-    config["pipeline"] = cfg.model_dump(mode="json")
-    run.write_manifest(config=config, seed=int(manifest.get("seed", 0)), stage="process",
-                       timings_s={"process": total, **{f"process.{k}": v for k, v in res.timings_s.items()}},
-                       extra={"process": {**res.to_json(), "pipeline_config_source": source}})
+    run = _existing_run_dir(run_dir, "process")
+    if not run.sensors.is_dir():
+        _fail(FileNotFoundError(f"{run_dir / 'sensors'}: no such directory (the recordings, written by the "
+                                f"target, simulate, scan and digicam stages, or converted from a real test)"))
+    cfg, source = _user_error(_pipeline_config, run_dir, scenario, set_, trust_plugins)
+    res = _user_error(process_run_dir, run, cfg, source,
+                      progress=None if quiet else (lambda m: typer.echo(f"[process] {m}")), command=_command_line())
+    pres = res.extra["process_result"]
+    for note in res.notes:
+        typer.echo(f"note: {note}", err=True)
+    for k, why in pres.skipped.items():
+        typer.echo(f"skipped {k}: {why}")
     if not quiet:
-        for k, why in res.skipped.items():
-            typer.echo(f"skipped {k}: {why}")
-        typer.echo(f"process: {len(res.trajectories)} trajectories ({', '.join(res.trajectories)}), "
-                   f"{len(res.products)} products in {total:.1f} s")
-        typer.echo(f"wrote {run.products}")
+        typer.echo(f"process: {len(pres.trajectories)} trajectories ({', '.join(pres.trajectories)}), "
+                   f"{len(pres.products)} products in {res.timings_s['process']:.1f} s")
+        typer.echo(f"wrote {res.run.products}")
 
 
 # campaigns and regression (campaign/campaign_cli.py)
@@ -304,8 +350,10 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from hdtsim.core.schemas import SchemaError
     from hdtsim.core.yamlio import YamlError
 
-    out: list[type[BaseException]] = [ConfigError, YamlError, SchemaError, FileNotFoundError, NotADirectoryError,
-                                      IsADirectoryError, PermissionError, FileExistsError]
+    from hdtsim.core.rundir import RunDirError
+
+    out: list[type[BaseException]] = [ConfigError, YamlError, SchemaError, RunDirError, FileNotFoundError,
+                                      NotADirectoryError, IsADirectoryError, PermissionError, FileExistsError]
     try:
         from hdtsim.pipeline.plugins import PluginError
 

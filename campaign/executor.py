@@ -10,7 +10,12 @@ DIR/
       error.json       a failed case's error and traceback (the case has no manifest; a restart redoes it)
 
 A restart skips the cases whose manifest exists and redoes the others from scratch (their leftovers
-are removed first). A case that raises is recorded as failed and the others go on. `keep: metrics`
+are removed first; a case is written through its staging directory `cases/<case_id>.partial/` and put
+in place by one rename, so a case directory with a manifest is always whole). DIR holds one campaign:
+a different campaign file (another case list) is refused unless `overwrite`. Workers die with the
+campaign process: each local worker asks the kernel for SIGKILL when its parent dies
+(prctl(PR_SET_PDEATHSIG)) and also polls its parent pid, so a `kill -9` of the campaign process alone
+leaves no worker writing into DIR. A case that raises is recorded as failed and the others go on. `keep: metrics`
 deletes the bulky files of a case only after its result.json is safely on disk.
 
 Work shared by cases: targets are built once per distinct target section, in a warm-up step before
@@ -23,6 +28,9 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
+import sys
+import threading
 import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -90,6 +98,31 @@ def _injected_fault(task: dict[str, Any]) -> bool:
     return str(task["index"]) in keys or task["case_id"] in keys
 
 
+def die_with_parent(parent_pid: int | None = None, poll_s: float = 1.0) -> None:
+    """Make this process exit when `parent_pid` (default: its parent now) dies: the kernel's parent-death
+    signal (Linux prctl PR_SET_PDEATHSIG, SIGKILL) and, everywhere, a daemon thread polling the parent
+    pid. The worker initializer of the local pool; run on Dask workers and nannies too."""
+    parent = os.getppid() if parent_pid is None else int(parent_pid)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            PR_SET_PDEATHSIG = 1
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent or parent <= 1:  # the parent died before the signal was armed
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="hdtsim-parent-watch", daemon=True).start()
+
+
 def run_case(task: dict[str, Any]) -> dict[str, Any]:
     """Run one case into its run directory; never raises (a failure is a row with status 'failed')."""
     row = done_row(task)
@@ -107,7 +140,7 @@ def run_case(task: dict[str, Any]) -> dict[str, Any]:
         if _injected_fault(task):
             raise RuntimeError(f"injected failure ({FAULT_ENV})")
         sc = Scenario.model_validate(task["config"])
-        run_scenario(sc, root, stages=task["stages"])
+        run_scenario(sc, root, stages=task["stages"], overwrite=True, command=f"campaign case {task['case_id']}")
     except BaseException as exc:  # noqa: BLE001 - a case's failure must not stop the campaign
         if isinstance(exc, KeyboardInterrupt):
             raise
@@ -153,7 +186,8 @@ class LocalBackend:
         if self.workers > 0:
             import multiprocessing as mp
 
-            self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"))
+            self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
+                                            initializer=die_with_parent, initargs=(os.getpid(),))
 
     def map_unordered(self, fn: Callable, items: list[Any]) -> Iterator[tuple[int, Any, BaseException | None]]:
         if self.pool is None:
@@ -192,6 +226,9 @@ class DaskBackend:
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                         dashboard_address=None, silence_logs=40)
             self.client = Client(self.cluster)
+            # a LocalCluster's nannies are this process's children, its workers theirs: all die with it
+            self.client.run(die_with_parent, nanny=True)
+            self.client.run(die_with_parent)
         else:
             self.client = Client(address)
         self.workers = len(self.client.scheduler_info().get("workers", {}))
@@ -238,14 +275,55 @@ class CampaignSummary:
 
 
 def write_campaign_json(exp: Expansion, out: Path) -> None:
-    doc = {"campaign": exp.campaign.model_dump(mode="json"), "params": exp.param_names,
-           "cases": [{"case_id": c.case_id, "index": c.index, "point": c.point, "rep": c.rep, "seed": c.seed,
-                      "params": c.params} for c in exp.cases]}
-    write_json_atomic(out / "campaign.json", doc)
+    write_json_atomic(out / "campaign.json", _campaign_doc(exp))
 
 
 class CampaignLocked(RuntimeError):
     pass
+
+
+class CampaignMismatch(ValueError):
+    """DIR holds another campaign (its campaign.json differs from the file's expansion)."""
+
+
+def _campaign_doc(exp: Expansion) -> dict[str, Any]:
+    return json.loads(json.dumps({
+        "campaign": exp.campaign.model_dump(mode="json"), "params": exp.param_names,
+        "cases": [{"case_id": c.case_id, "index": c.index, "point": c.point, "rep": c.rep, "seed": c.seed,
+                   "params": c.params} for c in exp.cases]}, allow_nan=True))
+
+
+def check_same_campaign(exp: Expansion, out: Path, overwrite: bool = False) -> None:
+    """Refuse (CampaignMismatch) a campaign directory that holds another campaign, unless `overwrite`:
+    then its campaign.json, table, events, report and cases are removed first (under the lock)."""
+    out = Path(out)
+    existing = out / "campaign.json"
+    if not existing.exists() and not (out / RESULTS).exists() and not any((out / "cases").glob("*")):
+        return
+    mine = _campaign_doc(exp)
+    theirs: Any = None
+    try:
+        theirs = json.loads(existing.read_text())
+    except (OSError, ValueError, UnicodeDecodeError):
+        pass
+    if theirs == mine:
+        return
+    if overwrite:
+        for name in ("campaign.json", RESULTS, "events.jsonl", "report.html"):
+            (out / name).unlink(missing_ok=True)
+        shutil.rmtree(out / "cases", ignore_errors=True)
+        (out / "cases").mkdir(parents=True, exist_ok=True)
+        return
+    if isinstance(theirs, dict) and isinstance(theirs.get("cases"), list):
+        ids = {c.get("case_id") for c in theirs["cases"] if isinstance(c, dict)}
+        common = len(ids & {c["case_id"] for c in mine["cases"]})
+        name = (theirs.get("campaign") or {}).get("name") if isinstance(theirs.get("campaign"), dict) else None
+        what = (f"campaign {name!r} with {len(ids)} cases; the file expands to campaign "
+                f"{exp.campaign.name!r} with {len(mine['cases'])} cases, {common} in common")
+    else:
+        what = "results of a campaign whose campaign.json is missing or unreadable"
+    raise CampaignMismatch(f"{out}: holds another campaign ({what}); pass --overwrite to replace it, "
+                           "or choose another --out")
 
 
 def _lock(out: Path):
@@ -262,17 +340,19 @@ def _lock(out: Path):
 
 def run_campaign(exp: Expansion, out: Path | str, workers: int | None = None, scheduler: str | None = None,
                  progress: Callable[[str, dict[str, Any], CampaignSummary], None] | None = None,
-                 flush_every_s: float = 5.0, prewarm: bool = True) -> CampaignSummary:
+                 flush_every_s: float = 5.0, prewarm: bool = True, overwrite: bool = False) -> CampaignSummary:
     """Run (or resume) every case of an expanded campaign into `out`; returns the summary.
 
     progress(event, row, summary) is called with event 'start' (row = {}), 'skip' (already done),
     'ok' or 'failed' as cases finish. prewarm: build each distinct target into the cache before the
-    cases are dispatched (so no two workers build the same one)."""
+    cases are dispatched (so no two workers build the same one). A DIR that holds another campaign is
+    refused (CampaignMismatch) unless `overwrite`."""
     out = Path(out)
     (out / "cases").mkdir(parents=True, exist_ok=True)
     lock = _lock(out)
     t_start = time.perf_counter()
     try:
+        check_same_campaign(exp, out, overwrite)
         write_campaign_json(exp, out)
         keep = exp.campaign.keep
         tasks = [task_of(c, out, keep) for c in exp.cases]

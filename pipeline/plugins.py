@@ -99,3 +99,29 @@ def call_stage(kind: str, section: Any, *args: Any) -> Any:
     if is_import_path(section.impl):
         return fn(*args, section, **dict(section.params))
     return fn(*args, section)
+
+
+def plugin_specs(cfg: Any) -> list[tuple[str, str]]:
+    """(stage kind, 'package.module:callable') of every stage of a PipelineConfig that names a plug-in."""
+    out = []
+    for kind in STAGE_KINDS:
+        section = getattr(cfg, kind, None)
+        spec = getattr(section, "impl", None)
+        if isinstance(spec, str) and is_import_path(spec):
+            out.append((kind, spec))
+    return out
+
+
+def check_trusted(cfg: Any, user_keys: list[str], source: str) -> None:
+    """Refuse (PluginError) a plug-in that a run directory's manifest (`source`) names but the user did
+    not: a stage's impl counts as the user's when an override (`--set` key in `user_keys`) sets it
+    (`pipeline`, `pipeline.<kind>` or `pipeline.<kind>.impl`). The command line's --trust-plugins skips
+    this check; nothing is imported here."""
+    for kind, spec in plugin_specs(cfg):
+        mine = {"pipeline", f"pipeline.{kind}", f"pipeline.{kind}.impl"}
+        if any(k in mine for k in user_keys):
+            continue
+        module = spec.partition(":")[0]
+        raise PluginError(f"{source} names the plug-in pipeline.{kind}.impl = {spec!r} (module {module!r}); hdtsim "
+                          f"does not import code named by a run directory: pass --trust-plugins to run it, or name "
+                          f"it yourself (--set pipeline.{kind}.impl={spec} or --scenario)")

@@ -17,7 +17,9 @@ skipped. Every trajectory product describes the optical bench frame B: (R_mrf_be
 so it compares directly with truth/trajectory.parquet.
 
 A missing input skips what depends on it (recorded, with the reason, in the returned result and in
-products/process.json); nothing is invented.
+products/process.json); nothing is invented. An input that is there but cannot be read (truncated,
+corrupt, of the wrong form) stops the chain with an InputError naming the file and the stage that
+writes it: a damaged recording is not silently treated as an absent one.
 """
 from __future__ import annotations
 
@@ -28,13 +30,29 @@ from typing import Any, Callable
 import numpy as np
 
 from hdtsim.core.frames import Pose
-from hdtsim.core.rundir import RunDir
+from hdtsim.core.rundir import RunDir, RunDirError, producer_of
 from hdtsim.core.trajectory import EstimatedTrajectory
 from hdtsim.pipeline import chain
 from hdtsim.pipeline import io as pio
 from hdtsim.pipeline.calibration import Calibration
 from hdtsim.pipeline.chain import DigicamAttitude, Recordings, TruthPosition
 from hdtsim.pipeline.config import PipelineConfig
+
+
+# what process() reads (relative to the run): the inputs a manifest records for the stage
+INPUTS: tuple[str, ...] = (
+    "sensors/survey.csv", "sensors/sled_survey.json", "sensors/alignment.json", "sensors/timing.json",
+    "sensors/ldm.parquet", "sensors/imu.parquet", "sensors/lidar.parquet", "sensors/digicam/frames.parquet",
+    "sensors/digicam/*.png", "sensors/digicam/calibration/*.png", "sensors/digicam/calibration/board.json",
+    "sensors/digicam/calibration/views.json",
+)
+# an input that cannot be read: the reader's error, reported with the file and its producer
+_READ_ERRORS = (ValueError, KeyError, TypeError, IndexError, AttributeError, OSError, EOFError, RecursionError)
+
+
+class InputError(RunDirError):
+    """An input of the chain is present but cannot be read (the message names the file and the stage
+    that writes it)."""
 
 
 @dataclass
@@ -77,7 +95,29 @@ class _Job:
         return _Timer(self.res.timings_s, name)
 
     def wrote(self, path) -> None:
-        self.res.products.append(str(path))
+        self.res.products.append(str(self.run.public(path)))
+
+    def missing(self, rel: str) -> str:
+        """Why an input is absent, for `skipped`."""
+        return f"no {rel} (the {producer_of(rel)} stage has not run, or the file was removed)"
+
+    def read(self, rel: str, reader: Callable[[], Any]) -> Any:
+        """`reader()` of the input `rel`; None when the file is absent; InputError when it is damaged."""
+        path = self.run.root / rel
+        if not path.exists():
+            return None
+        try:
+            return reader()
+        except _READ_ERRORS as exc:
+            raise _damaged(self.run, rel, exc) from None
+
+
+def _damaged(run: RunDir, rel: str, exc: BaseException) -> InputError:
+    shown = str(run.public(run.root / rel))
+    why = str(exc).replace(str(run.root), str(run.public(run.root))) or type(exc).__name__
+    why = why.removeprefix(shown).lstrip(": ") or type(exc).__name__
+    return InputError(f"{shown}: cannot be read ({why.splitlines()[0][:300]}); it is written by stage "
+                      f"{producer_of(rel)}: rerun that stage into the run")
 
 
 def process(run: RunDir | str, cfg: PipelineConfig = PipelineConfig(), progress=None) -> ProcessResult:
@@ -87,7 +127,7 @@ def process(run: RunDir | str, cfg: PipelineConfig = PipelineConfig(), progress=
     job = _Job(run, cfg, ProcessResult(), progress or (lambda msg: None))
     run.products.mkdir(parents=True, exist_ok=True)
     with job.timer("read_inputs"):
-        rec = _read_recordings(run)
+        rec = _read_recordings(job)
     tp = _truth_position(job, rec)
     digi = _truth_attitude(job, rec, tp)
     job.say("trajectories")
@@ -95,21 +135,44 @@ def process(run: RunDir | str, cfg: PipelineConfig = PipelineConfig(), progress=
     _points_maps_sites(job, rec)
     res = job.res
     res.timings_s["total"] = float(sum(v for k, v in res.timings_s.items() if k != "total"))
-    res.products.append(str(run.products / "process.json"))
+    res.products.append(str(run.public(run.products / "process.json")))
     pio.write_product_json(run, "process.json", res.to_json())
     return res
 
 
-def _read_recordings(run: RunDir) -> Recordings:
-    survey = pio.read_survey(run)
-    sled_survey = pio.read_run_sled_survey(run)
-    align = pio.read_measured_alignment(run)
-    timing = pio.read_run_timing(run)
-    t_ldm, r_ldm = pio.read_ldm(run)
-    return Recordings(survey, sled_survey, align, timing, t_ldm, r_ldm)
+_SURVEY, _SLED, _ALIGN, _TIMING, _LDM, _IMU = (
+    "sensors/survey.csv", "sensors/sled_survey.json", "sensors/alignment.json", "sensors/timing.json",
+    "sensors/ldm.parquet", "sensors/imu.parquet")
 
 
-def _truth_position(job: _Job, rec: Recordings) -> TruthPosition:
+def _read_recordings(job: _Job) -> Recordings:
+    """Every recording the chain needs up front; an absent one is None (what needs it is skipped)."""
+    run = job.run
+    ldm = job.read(_LDM, lambda: pio.read_ldm(run))
+    return Recordings(job.read(_SURVEY, lambda: pio.read_survey(run)),
+                      job.read(_SLED, lambda: pio.read_run_sled_survey(run)),
+                      job.read(_ALIGN, lambda: pio.read_measured_alignment(run)),
+                      job.read(_TIMING, lambda: pio.read_run_timing(run)),
+                      None if ldm is None else ldm[0], None if ldm is None else ldm[1])
+
+
+def _lacking(job: _Job, rec: Recordings, *names: str) -> str | None:
+    """The reason a step cannot run when one of the recordings it needs is absent (else None)."""
+    have = {_SURVEY: rec.survey, _SLED: rec.sled_survey, _ALIGN: rec.alignment, _TIMING: rec.timing,
+            _LDM: rec.t_ldm}
+    for rel in names:
+        if have.get(rel) is None:
+            return job.missing(rel)
+    return None
+
+
+def _truth_position(job: _Job, rec: Recordings) -> TruthPosition | None:
+    why = _lacking(job, rec, _SURVEY, _SLED, _LDM)
+    if why is not None:
+        job.res.skipped["truth_position"] = why
+        for name in ("truth_truth", "flight_truth"):
+            job.res.skipped[name] = "no truth position: " + why
+        return None
     track = chain.track_survey(rec.survey, rec.sled_survey)
     job.say("truth position (LDM)")
     with job.timer("truth_position"):
@@ -128,7 +191,7 @@ def _skip_truth_attitude(job: _Job, truth_attitude: str, cause: str, calibration
     job.res.skipped["truth_truth"] = "no digicam attitude: " + cause
 
 
-def _truth_attitude(job: _Job, rec: Recordings, tp: TruthPosition) -> DigicamAttitude | None:
+def _truth_attitude(job: _Job, rec: Recordings, tp: TruthPosition | None) -> DigicamAttitude | None:
     """Calibration and the digicam attitude, or None with the reasons recorded."""
     if "truth_truth" not in job.cfg.trajectories:
         job.res.skipped["truth_truth"] = "not in pipeline.trajectories"
@@ -137,6 +200,14 @@ def _truth_attitude(job: _Job, rec: Recordings, tp: TruthPosition) -> DigicamAtt
         why = "no sensors/digicam/ (the digicam stage has not run)"
         _skip_truth_attitude(job, why, why, calibration=why)
         return None
+    why = _lacking(job, rec, _ALIGN, _TIMING)
+    if why is None and tp is None:
+        why = "no truth position: " + job.res.skipped.get("truth_position", "not computed")
+    if why is not None:
+        _skip_truth_attitude(job, why, why)
+        return None
+    if not isinstance(rec.timing.get("led_activation_t_s"), (int, float)):
+        raise _damaged(job.run, _TIMING, ValueError("no led_activation_t_s"))
     T_bench_cam = _calibration(job, rec)
     if job.res.calibration is None:
         return None
@@ -167,9 +238,14 @@ def _digicam(job: _Job, rec: Recordings, tp: TruthPosition, T_bench_cam: Pose) -
     run, cfg, res = job.run, job.cfg, job.res
     job.say("truth attitude (digicam)")
     with job.timer("centroids"):
-        table, meta = pio.read_digicam_frames(run)
+        table, meta = job.read("sensors/digicam/frames.parquet", lambda: pio.read_digicam_frames(run))
         fps = chain.frame_rate(cfg.digicam, meta)
-        cents, blobs = chain.frame_centroids(pio.iter_digicam_images(run, table["file"]), cfg)
+        absent = _absent_frames(run, table["file"])
+        if absent:
+            why = job.missing(absent)
+            _skip_truth_attitude(job, why, why)
+            return None
+        cents, blobs = chain.frame_centroids(_frames(job, table["file"]), cfg)
     if not np.isfinite(fps) or fps <= 0:
         why = "no frame rate (pipeline.digicam.fps_hz or frames.parquet nominal_fps_hz)"
         _skip_truth_attitude(job, why, why)
@@ -187,10 +263,34 @@ def _digicam(job: _Job, rec: Recordings, tp: TruthPosition, T_bench_cam: Pose) -
     return digi
 
 
+def _frame_rel(name: Any) -> str:
+    return f"sensors/digicam/{name}"
+
+
+def _absent_frames(run: RunDir, files) -> str | None:
+    """The first frame listed in frames.parquet that is not on disk (relative path), else None."""
+    for f in files:
+        if not (run.root / _frame_rel(f)).is_file():
+            return _frame_rel(f)
+    return None
+
+
+def _frames(job: _Job, files):
+    """The digicam images in order; a frame that cannot be decoded is an InputError naming it."""
+    for f in files:
+        rel = _frame_rel(f)
+        yield job.read(rel, lambda rel=rel: pio.read_image(job.run.root / rel))
+
+
 # ------------------------------------------------------------------------------------- trajectories
-def _trajectories(job: _Job, rec: Recordings, tp: TruthPosition, digi: DigicamAttitude | None) -> None:
+def _trajectories(job: _Job, rec: Recordings, tp: TruthPosition | None, digi: DigicamAttitude | None) -> None:
     """TRUTH-TRUTH, flight and FLIGHT-TRUTH; writes traj_<name>.parquet for each one computed."""
     cfg, res = job.cfg, job.res
+    why = _lacking(job, rec, _ALIGN, _SLED)
+    if why is not None:
+        for name in cfg.trajectories:
+            res.skipped.setdefault(name, why)
+        return
     T_bench_retro = rec.alignment.poses["retro"]
     if digi is not None and "truth_truth" not in res.skipped:
         with job.timer("truth_truth"):
@@ -199,23 +299,36 @@ def _trajectories(job: _Job, rec: Recordings, tp: TruthPosition, digi: DigicamAt
             except ValueError as exc:
                 res.skipped["truth_truth"] = str(exc)
     if "flight" in cfg.trajectories or "flight_truth" in cfg.trajectories:
-        job.say("flight (IMU navigation)")
-        with job.timer("flight"):
-            t_imu, dth, dv = pio.read_imu(job.run)
-            nav, nav_traj = chain.flight(t_imu, dth, dv, rec.sled_survey, rec.alignment, cfg)
-        res.summary["navigation"] = chain.navigation_summary(nav, len(t_imu))
-        if "flight" in cfg.trajectories:
-            res.trajectories["flight"] = nav_traj
-        if "flight_truth" in cfg.trajectories:
-            with job.timer("flight_truth"):
-                try:
-                    res.trajectories["flight_truth"] = chain.position_attitude_trajectory(
-                        tp, nav_traj.t, nav_traj.rotation, T_bench_retro.translation_m, "flight_truth", cfg)
-                except ValueError as exc:
-                    res.skipped["flight_truth"] = str(exc)
+        _flight(job, rec, tp)
     with job.timer("write_trajectories"):
         for name, traj in res.trajectories.items():
             job.wrote(pio.write_trajectory(job.run, traj, name))
+
+
+def _flight(job: _Job, rec: Recordings, tp: TruthPosition | None) -> None:
+    """flight (IMU alone) and FLIGHT-TRUTH (its attitude with the LDM position)."""
+    cfg, res = job.cfg, job.res
+    T_bench_retro = rec.alignment.poses["retro"]
+    imu = job.read(_IMU, lambda: pio.read_imu(job.run))
+    if imu is None:
+        for name in ("flight", "flight_truth"):
+            if name in cfg.trajectories:
+                res.skipped[name] = job.missing(_IMU)
+        return
+    job.say("flight (IMU navigation)")
+    with job.timer("flight"):
+        t_imu, dth, dv = imu
+        nav, nav_traj = chain.flight(t_imu, dth, dv, rec.sled_survey, rec.alignment, cfg)
+    res.summary["navigation"] = chain.navigation_summary(nav, len(t_imu))
+    if "flight" in cfg.trajectories:
+        res.trajectories["flight"] = nav_traj
+    if "flight_truth" in cfg.trajectories and tp is not None:
+        with job.timer("flight_truth"):
+            try:
+                res.trajectories["flight_truth"] = chain.position_attitude_trajectory(
+                    tp, nav_traj.t, nav_traj.rotation, T_bench_retro.translation_m, "flight_truth", cfg)
+            except ValueError as exc:
+                res.skipped["flight_truth"] = str(exc)
 
 
 # ------------------------------------------------------------------------------------- points, maps, site
@@ -228,8 +341,13 @@ def _points_maps_sites(job: _Job, rec: Recordings) -> None:
         for name in cfg.motion_correct:
             res.skipped[f"points_{name}"] = "no sensors/lidar.parquet (the scan stage has not run)"
         return
+    why = _lacking(job, rec, _SURVEY, _SLED, _ALIGN)
+    if why is not None:
+        for name in cfg.motion_correct:
+            res.skipped[f"points_{name}"] = why
+        return
     with job.timer("read_lidar"):
-        lidar = pio.read_lidar(job.run)
+        lidar = job.read("sensors/lidar.parquet", lambda: pio.read_lidar(job.run))
     frame, extent = chain.map_frame(rec.survey, rec.sled_survey, cfg.hazards)
     res.summary["map"] = chain.map_summary(frame, extent, len(lidar["t"]))
     for name in cfg.motion_correct:

@@ -1,12 +1,52 @@
-"""The validate stage: grade the run, write validation/metrics.json, report.html and figures/*.png."""
+"""The validate stage: grade the run, write validation/metrics.json, report.html and figures/*.png.
+
+`check_inputs` is what `hdtsim validate` does before grading a run it did not just make: every file
+the grading reads must be the one the manifest records (a product changed, added or removed by hand,
+or made from other sensors than the run's, is refused, naming the file and the stage that writes it),
+and the required truth must be there."""
 from __future__ import annotations
 
 import math
 from typing import Any
 
-from hdtsim.core.rundir import RunDir, package_versions, write_bytes_atomic, write_json_atomic, write_text_atomic
+from hdtsim.core.rundir import (RunDir, RunDirError, check_recorded, package_versions, producer_of, stale_records,
+                                write_bytes_atomic, write_json_atomic, write_text_atomic)
 from hdtsim.validation.report import build_report
 from hdtsim.validation.validate import validate_run
+
+
+_TRAJ = ("truth_truth", "flight", "flight_truth")
+# what validate_run reads (relative to the run); the manifest records them as the stage's inputs
+INPUTS: tuple[str, ...] = (
+    "truth/target.json", "truth/trajectory.parquet", "truth/alignment.json", "truth/sled.json",
+    "sensors/lidar.parquet",
+    *(f"products/{kind}_{name}.{ext}" for name in _TRAJ
+      for kind, ext in (("traj", "parquet"), ("points", "parquet"), ("maps", "npz"), ("site", "json"))),
+)
+REQUIRED = ("truth/target.json", "truth/trajectory.parquet")
+
+
+def check_inputs(run: RunDir, manifest: dict[str, Any]) -> None:
+    """Refuse (RunDirError naming the file and its producer) to grade files that are not the run's:
+    changed or missing since the manifest recorded them, products the manifest does not record, a
+    process record whose inputs are no longer the run's sensors, required truth absent."""
+    for rel in REQUIRED:
+        if not (run.root / rel).is_file():
+            raise RunDirError(f"{run.root / rel}: missing (written by stage {producer_of(rel, manifest)}): validate "
+                              "cannot grade without it; rerun that stage into the run")
+    check_recorded(run, manifest, INPUTS, "validate", missing_ok=False)
+    files = manifest.get("files") or {}
+    present = run.hashes_matching(INPUTS)
+    for rel in sorted(present):
+        if rel.startswith("products/") and rel not in files:
+            raise RunDirError(f"{run.root / rel}: not recorded in manifest.json (not made by stage process of this "
+                              "run): validate refuses to grade it; rerun hdtsim process on the run")
+    process = (manifest.get("stage_io") or {}).get("process")
+    if isinstance(process, dict):
+        why = stale_records({"process": process}, run.file_hashes()).get("process")
+        if why:
+            raise RunDirError(f"{run.root / 'products'}: made by stage process from other inputs ({why}): "
+                              "validate refuses stale products; rerun hdtsim process on the run")
 
 
 def _clean(obj: Any) -> Any:
@@ -21,9 +61,10 @@ def _clean(obj: Any) -> Any:
 
 
 def validate_and_report(run: RunDir, scenario, timings_s: dict[str, float] | None = None,
-                        extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Grade the run; `timings_s`/`extra` are what the earlier stages recorded (else the manifest's)."""
-    manifest = run.read_manifest()
+                        extra: dict[str, Any] | None = None, manifest: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Grade the run; `timings_s`/`extra` are what the earlier stages recorded (else the manifest's);
+    `manifest`: the run's (default: read from the run; a staging directory has none yet)."""
+    manifest = run.read_manifest() if manifest is None else manifest
     timings = dict(manifest.get("timings_s", {}))
     timings.update(timings_s or {})
     ext = dict(manifest.get("extra", {}))
