@@ -100,13 +100,14 @@ class Run:
 
 
 def run(sc: "Scenario | str | Path", out: "str | Path", stages: Sequence[str] | None = None,
-        progress: Callable[[str], None] | None = None, use_cache: bool = True) -> Run:
-    """Run the chosen stages (default: all, see STAGES) and those they need into `out`; the
-    manifest is written last. The same runner as `hdtsim run`."""
+        progress: Callable[[str], None] | None = None, use_cache: bool = True, overwrite: bool = False) -> Run:
+    """Run the chosen stages (default: all, see STAGES) and those they need into `out`, through its
+    staging directory (the manifest last, then one rename). The same runner as `hdtsim run`: `out`
+    may hold a run of the same configuration (the stages are added), or anything with `overwrite`."""
     from hdtsim.campaign.runner import run_scenario
 
     res = run_scenario(_scenario(sc), out, stages=list(stages) if stages is not None else None,
-                       progress=progress, use_cache=use_cache)
+                       progress=progress, use_cache=use_cache, overwrite=overwrite, command="hdtsim.api.run")
     return Run(Path(res.run.root), dict(res.timings_s), dict(res.context.results) if res.context else {})
 
 
@@ -130,27 +131,42 @@ def digicam(sc: "Scenario | str | Path", out: "str | Path") -> Run:
     return run(sc, out, ["digicam"])
 
 
-def process(run_dir: "str | Path | Run", pipeline: "PipelineConfig | None" = None) -> "ProcessResult":
-    """The detection chain on a run's sensors/ (never truth/): products/."""
+def process(run_dir: "str | Path | Run", pipeline: "PipelineConfig | None" = None,
+            trust_plugins: bool = False) -> "ProcessResult":
+    """The detection chain on a run's sensors/ (never truth/): products/ rewritten whole through the
+    staging directory, the manifest updated (as `hdtsim process`). The pipeline configuration is the
+    given one, else the run's manifest's, else the defaults."""
+    from hdtsim.campaign.runner import process_run_dir
     from hdtsim.core.rundir import RunDir
     from hdtsim.pipeline.config import PipelineConfig
-    from hdtsim.pipeline.process import process as _process
 
-    path = run_dir.path if isinstance(run_dir, Run) else Path(run_dir)
-    return _process(RunDir(path), pipeline if pipeline is not None else PipelineConfig())
+    rd = RunDir(run_dir.path if isinstance(run_dir, Run) else Path(run_dir))
+    source = "the caller"
+    if pipeline is None:
+        raw = (rd.read_manifest().get("config") or {}).get("pipeline") if rd.is_complete() else None
+        pipeline, source = (PipelineConfig.model_validate(raw), "manifest.json") if raw else (PipelineConfig(),
+                                                                                              "defaults")
+        if not trust_plugins:  # plug-ins that only the run's manifest names are not imported (docs/pipeline.md)
+            from hdtsim.pipeline.plugins import check_trusted
+
+            check_trusted(pipeline, [], source=str(rd.manifest_path))
+    res = process_run_dir(rd, pipeline, source, command="hdtsim.api.process")
+    return res.extra["process_result"]
 
 
 def validate(run_dir: "str | Path | Run", sc: "Scenario | str | Path | None" = None) -> dict[str, Any]:
     """Grade a processed run against its truth: validation/metrics.json and report.html; returns the
     metrics. The scenario (for the thresholds) defaults to the run's manifest."""
+    from hdtsim.campaign.runner import validate_run_dir
     from hdtsim.campaign.scenario import Scenario
     from hdtsim.core.rundir import RunDir
-    from hdtsim.validation.stage import validate_and_report
 
-    path = run_dir.path if isinstance(run_dir, Run) else Path(run_dir)
-    rd = RunDir(path)
-    scen = _scenario(sc) if sc is not None else Scenario.model_validate(rd.read_manifest()["config"])
-    return validate_and_report(rd, scen)
+    rd = RunDir(run_dir.path if isinstance(run_dir, Run) else Path(run_dir))
+    if not rd.is_complete():
+        raise FileNotFoundError(f"{rd.manifest_path}: no manifest (not a complete run directory)")
+    manifest = rd.read_manifest()
+    scen = _scenario(sc) if sc is not None else Scenario.model_validate(manifest["config"])
+    return validate_run_dir(rd, scen, manifest, command="hdtsim.api.validate").extra["validation_metrics"]
 
 
 def read_table(path: "str | Path") -> "pa.Table":
