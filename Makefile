@@ -15,6 +15,9 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test]'
+	@# compile the LIDAR's numba kernels once into ~/.cache/hdtsim/numba ($$NUMBA_CACHE_DIR if set),
+	@# so the first scan does not spend a minute compiling (docs/lidar.md)
+	$(BIN)/python -m hdtsim.lidarsim.precompile
 	touch $(STAMP)
 
 demo: $(STAMP)

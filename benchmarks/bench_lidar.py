@@ -9,18 +9,95 @@ is the faster of coherent=False/True (the simulator uses cfg.coherent); ratio = 
 Each (mode, N) is repeated --repeat times (default 3); the table gives the median and [min, max].
 Also: the whole hdt1b LIDAR record at N = 19 (budget: < 30 s), and analytic vs mesh hemispheres.
 
-    HDTSIM_CACHE=/tmp/hc .venv/bin/python benchmarks/bench_lidar.py [--quick] [--repeat K]
+Whole process (--process, or as part of the full run): `hdtsim scan hdt1b` as a user runs it, in a
+fresh process, at 80 000 and 800 000 pulses (a denser raster, 62 500 pulses/s, 50 000 pulses a
+0.8 s frame, over a window set by lidar.scan.start_s/stop_s from the measurement window's start):
+wall and CPU seconds of the process, pulses/s, start-up (process start to the first cast), the
+scan stage's time and the peak RSS (the tables are written while the scan runs, so it does not grow
+with the pulse count; frames_per_batch 1 and 4).
+
+    HDTSIM_CACHE=/tmp/hc .venv/bin/python benchmarks/bench_lidar.py [--quick] [--repeat K] [--process]
 """
 from __future__ import annotations
 
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 
+DENSE = ["--set", "lidar.scan.prf_hz=62500", "--set", "lidar.scan.samples_per_line=500",
+         "--set", "lidar.scan.line_period_s=0.008", "--set", "lidar.scan.lines_per_frame=100"]
+PULSES_PER_S = 62500.0
+
+
+def whole_process(n_pulses: int, frames_per_batch: int = 4, start_s: float = 5.46) -> dict:
+    """`hdtsim scan hdt1b` of n_pulses (the DENSE raster) in a fresh process: wall, CPU, peak RSS
+    (os.wait4), the scan stage's seconds (manifest) and the time to the first cast (HDTSIM_T0)."""
+    import json
+    import os
+    import shutil
+    import subprocess
+
+    out = tempfile.mkdtemp(prefix="bench_lidar_proc_")
+    stop = start_s + n_pulses / PULSES_PER_S
+    probe = "\n".join([
+        "import os, sys, time",
+        "t0 = float(os.environ['BENCH_T0'])",
+        "from hdtsim.lidarsim import cast",
+        "f = cast.SceneGeometry.trace_beams",
+        "seen = []",
+        "def tb(*a, **k):",
+        "    if not seen:",
+        "        seen.append(1)",
+        "        print('FIRST_CAST', time.time() - t0, file=sys.stderr, flush=True)",
+        "    return f(*a, **k)",
+        "cast.SceneGeometry.trace_beams = tb",
+        "from hdtsim.campaign.cli import main",
+        "sys.argv = ['hdtsim'] + sys.argv[1:]",
+        "main()"])
+    argv = [sys.executable, "-c", probe, "scan", "hdt1b", "--out", out, *DENSE,
+            "--set", f"lidar.scan.start_s={start_s}", "--set", f"lidar.scan.stop_s={stop:.6f}",
+            "--set", f"lidar.frames_per_batch={frames_per_batch}"]
+    t0 = time.time()
+    proc = subprocess.Popen(argv, env=dict(os.environ, BENCH_T0=repr(t0)), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    _, status, ru = os.wait4(proc.pid, 0)
+    wall = time.time() - t0
+    err = proc.stderr.read()
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if proc.returncode:
+        raise RuntimeError(f"hdtsim scan failed ({proc.returncode}): {err[-2000:]}")
+    first = [float(x.split()[1]) for x in err.splitlines() if x.startswith("FIRST_CAST")]
+    m = json.loads((Path(out) / "manifest.json").read_text())
+    info = m["extra"]["lidar"]
+    shutil.rmtree(out, ignore_errors=True)
+    return {"pulses": info["pulses"], "wall_s": wall, "cpu_s": ru.ru_utime + ru.ru_stime,
+            "peak_rss_mb": ru.ru_maxrss / 1024, "first_cast_s": first[0] if first else float("nan"),
+            "scan_s": info["timings_s"].get("scan", float("nan")), "write_s": info["timings_s"].get("write"),
+            "load": os.getloadavg()}
+
+
+def process_table() -> None:
+    import os
+
+    print(f"whole process, `hdtsim scan hdt1b` (N = 19 sub-rays, dense raster {PULSES_PER_S:.0f} pulses/s), "
+          f"load {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs:")
+    print(f"{'pulses':>8s} {'fpb':>3s} {'wall s':>7s} {'CPU s':>7s} {'pulses/s':>9s} {'(CPU)':>8s} "
+          f"{'1st cast s':>10s} {'scan s':>7s} {'peak RSS MB':>11s} load")
+    for n, fpb in ((80_000, 4), (800_000, 4), (80_000, 1), (800_000, 1)):
+        r = whole_process(n, fpb)
+        print(f"{r['pulses']:8d} {fpb:3d} {r['wall_s']:7.2f} {r['cpu_s']:7.2f} {r['pulses'] / r['wall_s']:9.0f} "
+              f"{r['pulses'] / r['cpu_s']:8.0f} {r['first_cast_s']:10.2f} {r['scan_s']:7.2f} {r['peak_rss_mb']:11.0f} "
+              f"{r['load'][0]:.2f}", flush=True)
+
+
 def main() -> None:
+    if "--process" in sys.argv:
+        process_table()
+        return
     quick = "--quick" in sys.argv
     repeat = int(sys.argv[sys.argv.index("--repeat") + 1]) if "--repeat" in sys.argv else 3
     from hdtsim.campaign.scenario import load_scenario
@@ -128,6 +205,7 @@ def main() -> None:
             print(f"whole hdt1b LIDAR record, N = {info['subrays_per_pulse']}: {dt:.2f} s (budget 30 s) — "
                   f"{info['pulses']} pulses, {info['subrays']} sub-rays, {info['returns']} returns, "
                   f"{info['frames']} frames, {info['scans_of_target']} scans of the target; timings {info['timings_s']}")
+        process_table()
 
 
 if __name__ == "__main__":

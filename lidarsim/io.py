@@ -11,7 +11,14 @@ from hdtsim.core.lidar_schema import (LIDAR_FILE, LIDAR_PARTS_TRUTH_FILE, LIDAR_
                                LIDAR_TRUTH_FILE, LIDAR_TRUTH_SCHEMA, LIDAR_PARTS_TRUTH_SCHEMA,
                                LIDAR_RETURNS_TRUTH_SCHEMA)
 from hdtsim.core.rundir import RunDir, atomic_path
-from hdtsim.core.schemas import read_table, write_table
+from hdtsim.core.schemas import _to_arrow, read_table, write_table
+
+# Rows per Parquet row group of the streamed LIDAR tables. A table of at most this many rows is one
+# row group, byte-identical to core.schemas.write_table of the whole table (every shipped scenario,
+# hdt1b included: <= 70 000 rows per table); longer scans get row groups of exactly this many rows
+# (the last one shorter), whatever the batching. Pending rows of a table are at most this many plus
+# one batch, so a scan's memory is bounded by this and the batch size, not by the scan's length.
+ROW_GROUP_ROWS = 131072
 
 
 def _empty(schema) -> dict[str, np.ndarray]:
@@ -28,6 +35,114 @@ def write_lidar_record(run: RunDir, rec, metadata: dict[str, str] | None = None)
         write_table(run.root / rel, schema, data or _empty(schema), extra_metadata=metadata)
         out.append(rel)
     return out
+
+
+TABLES = ("returns", "truth", "returns_truth", "parts_truth")
+
+
+def _table_files():
+    return {"returns": (LIDAR_FILE, LIDAR_SCHEMA), "truth": (LIDAR_TRUTH_FILE, LIDAR_TRUTH_SCHEMA),
+            "returns_truth": (LIDAR_RETURNS_TRUTH_FILE, LIDAR_RETURNS_TRUTH_SCHEMA),
+            "parts_truth": (LIDAR_PARTS_TRUTH_FILE, LIDAR_PARTS_TRUTH_SCHEMA)}
+
+
+class _StreamedTable:
+    """One table written while the scan runs: batches are appended, and every ROW_GROUP_ROWS rows
+    go out as one row group (pyarrow.parquet.ParquetWriter, the same properties as write_table)."""
+
+    def __init__(self, path: Path, schema, metadata: dict[str, str] | None, rows: int):
+        import pyarrow.parquet as pq
+
+        self.schema, self.rows = schema, rows
+        self._ctx = atomic_path(path)
+        self._tmp = self._ctx.__enter__()
+        empty = self._arrow(_empty(schema), metadata)
+        self._meta = empty.schema.metadata
+        self._writer = pq.ParquetWriter(self._tmp, empty.schema, compression="zstd", write_statistics=False)
+        self._empty = empty
+        self._pending: list[dict[str, np.ndarray]] = []
+        self._n_pending = 0
+        self.n_rows = 0
+
+    def _arrow(self, data, metadata):
+        """As core.schemas.write_table builds the table it writes (units and the run's metadata)."""
+        table = _to_arrow(self.schema, data)
+        if metadata:
+            meta = dict(table.schema.metadata or {})
+            meta.update({f"hdtsim.{k}".encode(): str(v).encode() for k, v in metadata.items()})
+            table = table.replace_schema_metadata(meta)
+        return table
+
+    def append(self, chunk: dict[str, np.ndarray]) -> None:
+        n = len(next(iter(chunk.values()))) if chunk else 0
+        if n == 0:
+            return
+        self._pending.append(chunk)
+        self._n_pending += n
+        if self._n_pending >= self.rows:
+            self._flush(final=False)
+
+    def _flush(self, final: bool) -> None:
+        if not self._pending:
+            return
+        data = {k: np.concatenate([c[k] for c in self._pending]) for k in self._pending[0]}
+        n = self._n_pending
+        full = n if final else (n // self.rows) * self.rows
+        if full:
+            head = {k: v[:full] for k, v in data.items()} if full < n else data
+            self._writer.write_table(_to_arrow(self.schema, head).replace_schema_metadata(self._meta),
+                                     row_group_size=self.rows)
+            self.n_rows += full
+        rest = n - full
+        self._pending = [{k: v[full:].copy() for k, v in data.items()}] if rest else []
+        self._n_pending = rest
+
+    def close(self) -> None:
+        self._flush(final=True)
+        if self.n_rows == 0:  # as write_table of an empty table
+            self._writer.write_table(self._empty)
+        self._writer.close()
+        self._ctx.__exit__(None, None, None)
+
+    def abort(self, exc: BaseException | None = None) -> None:
+        try:
+            self._writer.close()
+        finally:
+            self._ctx.__exit__(type(exc) if exc else RuntimeError, exc, None)
+
+
+class LidarTableWriter:
+    """The four LIDAR tables of a run directory, written while the scan runs (simulate_scan's
+    `sink`): `write(returns, truth, returns_truth, parts_truth)` per batch, then `close()`. Each file
+    is written to a temporary beside its final path and renamed on close; `abort()` leaves none."""
+
+    def __init__(self, run: RunDir, metadata: dict[str, str] | None = None, rows: int | None = None):
+        run.create()
+        self.run = run
+        self.files = [rel for rel, _ in _table_files().values()]
+        self._tables: dict[str, _StreamedTable] = {}
+        try:
+            for name, (rel, schema) in _table_files().items():
+                self._tables[name] = _StreamedTable(run.root / rel, schema, metadata, rows or ROW_GROUP_ROWS)
+        except BaseException as exc:
+            self.abort(exc)
+            raise
+
+    def __call__(self, returns, truth, returns_truth, parts_truth) -> None:
+        for name, chunk in zip(TABLES, (returns, truth, returns_truth, parts_truth)):
+            self._tables[name].append(chunk)
+
+    def close(self) -> list[str]:
+        for t in self._tables.values():
+            t.close()
+        return self.files
+
+    def abort(self, exc: BaseException | None = None) -> None:
+        for t in self._tables.values():
+            try:
+                t.abort(exc)
+            except Exception:
+                pass
 
 
 def read_lidar(run_or_path) -> dict[str, np.ndarray]:

@@ -8,21 +8,22 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
-from hdtsim.core.frames import Pose
 from hdtsim.core.seeds import stream
 from hdtsim.lidarsim._tables import ChainConstants, PulseBatch
-from hdtsim.lidarsim._truth import compact_parts
 from hdtsim.lidarsim.beam import BeamLayout, beam_layout, direction_l
 from hdtsim.lidarsim.cast import SceneGeometry
 from hdtsim.lidarsim.config import LidarConfig
 from hdtsim.lidarsim.pattern import ScanPulses
 from hdtsim.lidarsim.waveform import Echoes, select_returns
 
-PoseFn = Callable[[np.ndarray], Pose]  # t (P,) -> Pose with rotation R_mrf_lidar (P) and t_mrf_lidar (P, 3)
+if TYPE_CHECKING:  # scipy's Rotation (core.frames) and numba load with the first scan, not at import
+    from hdtsim.core.frames import Pose
+
+PoseFn = Callable[[np.ndarray], "Pose"]  # t (P,) -> Pose with rotation R_mrf_lidar (P) and t_mrf_lidar (P, 3)
 
 
 
@@ -84,21 +85,28 @@ def chain_constants(cfg: LidarConfig, geometry: SceneGeometry, layout: BeamLayou
                           det=detection_params(cfg.waveform))
 
 
+Sink = Callable[[dict, dict, dict, dict], None]  # (returns, truth, returns_truth, parts_truth) of one batch
+
+
 def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses, pose_fn: PoseFn,
-                  seed: int) -> LidarRecord:
+                  seed: int, sink: Sink | None = None) -> LidarRecord:
     """Simulate every pulse of `pulses` (sorted by time, whole frames contiguous).
 
     Per batch of `frames_per_batch` frames: the pose of every pulse (compiled spline), its beam axes
     in the MRF, one Mitsuba traversal of all sub-rays (expanded from the per-pulse beams inside the
     kernel), then lidarsim._fused.pulse_chain: per pulse the float64 refinement, lidar equation,
     waveform with counter-based receiver noise, detection and truth; numpy only selects the returns
-    and assembles the tables."""
+    and assembles the tables.
+
+    With `sink`, each batch's four tables go to sink(returns, truth, returns_truth, parts_truth) as
+    soon as the batch is done (lidarsim.io.LidarTableWriter writes them while the scan runs) and
+    the returned record's tables stay empty: memory is bounded by the batch, not the scan."""
     from hdtsim.lidarsim._fused import pulse_chain
     from hdtsim.lidarsim._pose import beam_axes_mrf
+    from hdtsim.lidarsim._truth import compact_parts
 
     layout = beam_layout(cfg.beam.divergence_mrad * 1e-3, cfg.beam.n_subrays, cfg.beam.truncation)
     N = layout.n
-    jit, enc = _angle_noise(cfg, pulses, seed)
     wcfg = cfg.waveform
     noise_key = np.uint64(stream(seed, "lidarsim.waveform").integers(0, 2 ** 63, dtype=np.int64))
     consts = chain_constants(cfg, geometry, layout, noise_key)
@@ -111,6 +119,7 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
     out_r, out_t, out_rt, out_pt = [], [], [], []
     timing = {"pose_s": 0.0, "cast_s": 0.0, "trace_s": 0.0, "waveform_s": 0.0, "other_s": 0.0}
     n_sub = 0
+    n_ret = 0
     for b0 in range(0, len(frames), cfg.frames_per_batch):
         fb = frames[b0:b0 + cfg.frames_per_batch]
         lo, hi = np.searchsorted(pulses.frame, [fb[0], fb[-1] + 1])  # frames ascend, each contiguous
@@ -120,8 +129,9 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
         t0 = time.perf_counter()
         pb = pulses.take(sel)
         P = hi - lo
-        az = pb.az_cmd_rad + jit[sel, 0]
-        el = pb.el_cmd_rad + jit[sel, 1]
+        jit, enc = _angle_noise(cfg, pb, seed)  # per frame streams: the same draws as for the whole scan
+        az = pb.az_cmd_rad + jit[:, 0]
+        el = pb.el_cmd_rad + jit[:, 1]
         fast_pose = getattr(pose_fn, "arrays", None)
         if fast_pose is not None:
             R, org, q = fast_pose(pb.t)
@@ -168,10 +178,10 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
         ret = select_returns(ech, wcfg)
         rows = ret.row
         r_meas = ech.range_m[ret.echo] + _range_noise(cfg, pb.frame[rows], fb, seed)
-        az_e = az[rows] + enc[lo + rows, 0]
-        el_e = el[rows] + enc[lo + rows, 1]
+        az_e = az[rows] + enc[rows, 0]
+        el_e = el[rows] + enc[rows, 1]
         p_l = r_meas[:, None] * direction_l(az_e, el_e)
-        out_r.append({
+        c_r = ({
             "pulse": pb.pulse[rows], "t": pb.t[rows], "frame": pb.frame[rows], "line": pb.line[rows],
             "sample": pb.sample[rows], "az_cmd_rad": pb.az_cmd_rad[rows], "el_cmd_rad": pb.el_cmd_rad[rows],
             "az_enc_rad": az_e, "el_enc_rad": el_e, "range_m": r_meas, "intensity": ech.amplitude_w[ret.echo],
@@ -183,15 +193,15 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
         # ---------------------------------------------------------------- truth of each return
         re = ret.echo
         xyz = e_xyz[valid][re]
-        out_rt.append({"pulse": pb.pulse[rows], "return_number": ret.return_number.astype(np.int32),
+        c_rt = ({"pulse": pb.pulse[rows], "return_number": ret.return_number.astype(np.int32),
                        "part_id": e_part[valid][re], "part_fraction": e_frac[valid][re],
                        "true_range_m": e_tr[valid][re],
                        "x_mrf_m": xyz[:, 0], "y_mrf_m": xyz[:, 1], "z_mrf_m": xyz[:, 2]})
 
         # ---------------------------------------------------------------- truth of each pulse
         krow, kpart, frac = compact_parts(kp, kf, nk)
-        out_pt.append({"pulse": pb.pulse[krow], "part_id": kpart, "energy_fraction": frac})
-        out_t.append({
+        c_pt = {"pulse": pb.pulse[krow], "part_id": kpart, "energy_fraction": frac}
+        c_t = ({
             "pulse": pb.pulse, "t": pb.t, "frame": pb.frame, "line": pb.line, "sample": pb.sample,
             "az_rad": az, "el_rad": el, "x_mrf_m": org[:, 0], "y_mrf_m": org[:, 1], "z_mrf_m": org[:, 2],
             "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2], "qw": q[:, 3],
@@ -201,6 +211,15 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
             "second_fraction": sec_f, "miss_fraction": miss, "n_parts": n_parts, "mixedness": 1.0 - dom_f,
             "n_returns": np.bincount(rows, minlength=P).astype(np.int32),
         })
+        n_ret += len(rows)
+        if sink is not None:
+            sink(c_r, c_t, c_rt, c_pt)
+        else:
+            out_r.append(c_r)
+            out_t.append(c_t)
+            out_rt.append(c_rt)
+            out_pt.append(c_pt)
+        del c_r, c_t, c_rt, c_pt, res, batch, echo
         t4 = time.perf_counter()
         timing["pose_s"] += t1 - t0
         timing["cast_s"] += t2 - t1
@@ -211,7 +230,7 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
     stats = {"n_pulses": int(len(pulses)), "n_subrays": int(n_sub), "n_subrays_per_pulse": N, **timing}
     rec = LidarRecord(returns=_cat(out_r), truth=_cat(out_t), returns_truth=_cat(out_rt), parts_truth=_cat(out_pt),
                       layout=layout, stats=stats)
-    rec.stats["n_returns"] = int(len(rec.returns.get("t", [])))
+    rec.stats["n_returns"] = int(n_ret)
     return rec
 
 

@@ -16,7 +16,6 @@ from hdtsim.core.rundir import RunDir
 from hdtsim.core.scene_model import SceneModel
 from hdtsim.lidarsim.cast import SceneGeometry
 from hdtsim.lidarsim.config import LidarConfig
-from hdtsim.lidarsim.io import write_lidar_record
 from hdtsim.lidarsim.pattern import frame_period_s, scan_pulses
 from hdtsim.lidarsim.scan import LidarRecord, PoseFn, scans_of_target, simulate_scan
 
@@ -110,37 +109,107 @@ def scan_window(cfg: LidarConfig, traj) -> tuple[float, float]:
     return float(max(t0, traj.t_start_s)), float(min(t1, traj.t_end_s))
 
 
-def simulate_lidar(cfg: LidarConfig, geometry: SceneGeometry, traj, alignment, seed: int) -> LidarRun:
+class _TargetCounter:
+    """What the manifest needs of the tables, kept while they stream by (simulate_scan's sink): the
+    frames scanned and the returns from the target (any part but the ground) per frame."""
+
+    def __init__(self, part_kind: dict[int, str], forward=None):
+        self.part_kind, self.forward = part_kind, forward
+        self.frames: set[int] = set()
+        self.per_frame: dict[int, int] = {}
+        self._kinds = np.zeros(0, dtype=object)
+
+    def __call__(self, returns, truth, returns_truth, parts_truth) -> None:
+        self.frames.update(np.unique(truth["frame"]).tolist())
+        pid = returns_truth["part_id"]
+        if len(pid):
+            top = int(pid.max(initial=0)) + 1
+            if top > len(self._kinds):
+                self._kinds = np.array([self.part_kind.get(p, "none") for p in range(top)], dtype=object)
+            on = (pid > 0) & (self._kinds[pid] != "ground")
+            for f, n in zip(*np.unique(returns["frame"][on], return_counts=True)):
+                self.per_frame[int(f)] = self.per_frame.get(int(f), 0) + int(n)
+        if self.forward is not None:
+            self.forward(returns, truth, returns_truth, parts_truth)
+
+    def scans(self, min_returns: int) -> int:
+        return sum(1 for n in self.per_frame.values() if n >= min_returns)
+
+
+class FileRecord(LidarRecord):
+    """A LidarRecord whose tables were streamed to a run directory: each table is read back from its
+    file on first use (scan.LidarRecord's fields, same values)."""
+
+    def __init__(self, run: RunDir, layout, stats: dict):
+        self._run, self._cache = run, {}
+        self.layout, self.stats = layout, stats
+
+    def _table(self, name: str) -> dict[str, np.ndarray]:
+        if name not in self._cache:
+            from hdtsim.core.schemas import read_table
+            from hdtsim.lidarsim.io import _table_files
+
+            rel, schema = _table_files()[name]
+            self._cache[name] = read_table(self._run.root / rel, schema)
+        return self._cache[name]
+
+    returns = property(lambda self: self._table("returns"))
+    truth = property(lambda self: self._table("truth"))
+    returns_truth = property(lambda self: self._table("returns_truth"))
+    parts_truth = property(lambda self: self._table("parts_truth"))
+
+
+def simulate_lidar(cfg: LidarConfig, geometry: SceneGeometry, traj, alignment, seed: int,
+                   sink=None) -> LidarRun:
+    """The scan of the sled's window. Without `sink` the record holds the tables; with one, each
+    batch's tables go to it as the scan runs (scan.simulate_scan) and the record's tables are empty
+    (scans_of_target is counted on the way)."""
     secs: dict[str, float] = {}
     t0 = time.perf_counter()
     w0, w1 = scan_window(cfg, traj)
     pulses = scan_pulses(cfg.scan, w0, w1)
     pose_fn = lidar_pose_fn(traj, alignment)
-    rec = simulate_scan(cfg, geometry, pulses, pose_fn, seed)
+    counter = _TargetCounter(geometry.bundle.part_kind, sink)
+    rec = simulate_scan(cfg, geometry, pulses, pose_fn, seed, sink=counter if sink is not None else None)
     secs["scan"] = time.perf_counter() - t0
-    n, per_frame = scans_of_target(rec, geometry.bundle.part_kind, cfg.target_min_returns)
+    if sink is None:
+        n, per_frame = scans_of_target(rec, geometry.bundle.part_kind, cfg.target_min_returns)
+        rec.stats["n_frames"] = int(len(np.unique(rec.truth["frame"]))) if rec.truth else 0
+    else:
+        n, per_frame = counter.scans(cfg.target_min_returns), dict(sorted(counter.per_frame.items()))
+        rec.stats["n_frames"] = len(counter.frames)
     return LidarRun(rec, geometry, traj, alignment, pose_fn, (w0, w1), n, per_frame, secs)
 
 
 def scan_into_run(cfg: LidarConfig, run: RunDir, model: SceneModel, traj, alignment,
                   seed: int) -> tuple[LidarRun, dict[str, Any]]:
     """Scan the scene model from the sled's exact trajectory and bench alignment (what the runner
-    holds for the run), write the tables; returns the run and the manifest's `lidar` entry. The
+    holds for the run), writing the tables while the scan runs (lidarsim.io.LidarTableWriter: one
+    Parquet row group per io.ROW_GROUP_ROWS rows, memory bounded by the batch); returns the run
+    (its record reads the tables back from the files on use) and the manifest's `lidar` entry. The
     caller writes the manifest last."""
+    from hdtsim.lidarsim.io import LidarTableWriter
+
     secs: dict[str, float] = {}
     t0 = time.perf_counter()
     geometry = scene_geometry(model, cfg.hemisphere_mode)
     secs["scene"] = time.perf_counter() - t0
-    lr = simulate_lidar(cfg, geometry, traj, alignment, seed)
-    secs.update(lr.seconds)
-    t0 = time.perf_counter()
-    files = write_lidar_record(run, lr.record, metadata={"lidar_frame": "L: boresight +z, +y up, +x left",
-                                                         "seed": str(seed)})
-    secs["write"] = time.perf_counter() - t0
+    writer = LidarTableWriter(run, metadata={"lidar_frame": "L: boresight +z, +y up, +x left", "seed": str(seed)})
+    try:
+        lr = simulate_lidar(cfg, geometry, traj, alignment, seed, sink=writer)
+        secs.update(lr.seconds)
+        t0 = time.perf_counter()
+        files = writer.close()
+    except BaseException as exc:
+        writer.abort(exc)
+        raise
+    secs["write"] = time.perf_counter() - t0  # the last row groups and footers (the rest while scanning)
     st = lr.record.stats
+    lr = LidarRun(FileRecord(run, lr.record.layout, st), lr.geometry, lr.trajectory, lr.alignment, lr.pose_fn,
+                  lr.window_s, lr.scans_of_target, lr.target_returns_by_frame, lr.seconds)
     info = {
         "scans_of_target": lr.scans_of_target,
-        "frames": int(len(np.unique(lr.record.truth["frame"]))) if lr.record.truth else 0,
+        "frames": st["n_frames"],
         "frame_period_s": frame_period_s(cfg.scan),
         "window_s": list(lr.window_s),
         "pulses": st["n_pulses"], "returns": st["n_returns"], "subrays": st["n_subrays"],
