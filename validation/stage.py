@@ -11,8 +11,6 @@ from typing import Any
 
 from hdtsim.core.rundir import (RunDir, RunDirError, check_recorded, package_versions, producer_of, stale_records,
                                 write_bytes_atomic, write_json_atomic, write_text_atomic)
-from hdtsim.validation.report import build_report
-from hdtsim.validation.validate import validate_run
 
 
 _TRAJ = ("truth_truth", "flight", "flight_truth")
@@ -70,6 +68,9 @@ def validate_and_report(run: RunDir, scenario, timings_s: dict[str, float] | Non
     ext = dict(manifest.get("extra", {}))
     ext.update(extra or {})
     hz = getattr(scenario.pipeline, "hazards", None)
+    from hdtsim.validation.report import build_report  # matplotlib: imported only when grading
+    from hdtsim.validation.validate import validate_run
+
     val = validate_run(run, roughness_threshold_m=getattr(hz, "roughness_threshold_m", 0.5),
                        slope_threshold_deg=getattr(hz, "slope_threshold_deg", 15.0))
     lidar_extra = ext.get("lidar", {}) if isinstance(ext.get("lidar"), dict) else {}
