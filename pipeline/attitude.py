@@ -13,10 +13,12 @@ is marked unsolved (NaN attitude), never guessed.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
+from numba import njit
+from scipy.optimize import leastsq
 from scipy.spatial.transform import Rotation
 
 from hdtsim.core.lens import distort
@@ -108,24 +110,101 @@ def _match(c_xy: np.ndarray, p_xy: np.ndarray, cand: np.ndarray, gate_px: float 
     return m
 
 
+@njit(cache=True)
+def _quat_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation.from_quat(q).as_matrix(), operation for operation as scipy's Cython backend (normalise
+    with sqrt(x²+y²+z²+w²), then the quaternion's matrix), so that the result is bit-identical."""
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    m = np.empty((3, 3))
+    m[0, 0], m[0, 1], m[0, 2] = x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw)
+    m[1, 0], m[1, 1], m[1, 2] = 2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw)
+    m[2, 0], m[2, 1], m[2, 2] = 2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2
+    return m
+
+
+@njit(cache=True)
+def _pixel_residuals(Xc: np.ndarray, c: np.ndarray, K: np.ndarray, dist: np.ndarray, tail: float) -> np.ndarray:
+    """(project_cam(Xc) - c).ravel() with `tail` appended: the same operations in the same order as
+    CameraModel.project_cam and core.lens.distort (bit-identical)."""
+    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
+    n = Xc.shape[0]
+    out = np.empty(2 * n + 1)
+    for i in range(n):
+        x = Xc[i, 0] / Xc[i, 2]
+        y = Xc[i, 1] / Xc[i, 2]
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        out[2 * i] = K[0, 0] * xd + K[0, 1] * yd + K[0, 2] - c[i, 0]
+        out[2 * i + 1] = K[1, 1] * yd + K[1, 2] - c[i, 1]
+    out[2 * n] = tail
+    return out
+
+
+_FD_REL_STEP = np.finfo(np.float64).eps ** 0.5  # scipy's '2-point' relative step
+
+
+class _AttitudeResiduals:
+    """The LM problem of one frame: residuals r(q) = (p(P_j, q/|q|, T) - c_j ..., |q|² - 1) and their
+    forward-difference Jacobian, each the same floating-point operations as the scipy reference
+    (Rotation.from_quat(q / |q|).apply(D), CameraModel.project_cam, least_squares' jac="2-point"), so
+    that MINPACK walks the same iterates; the rotation is applied with the same BLAS product
+    (D @ M.T) scipy uses. The last evaluation is kept: MINPACK asks for the Jacobian where it has just
+    evaluated the residuals."""
+
+    def __init__(self, D: np.ndarray, c: np.ndarray, camera: CameraModel):
+        self.D, self.c, self.K, self.dist = D, c, camera.K, camera.dist
+        self._last_x: bytes | None = None
+        self._last_f: np.ndarray | None = None
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        key = q.tobytes()
+        if key == self._last_x:
+            return self._last_f.copy()
+        n = math.sqrt(q.dot(q))  # np.linalg.norm's own formula for a 1-D array
+        Xc = self.D @ _quat_matrix(q / n).T
+        f = _pixel_residuals(Xc, self.c, self.K, self.dist, n * n - 1.0)
+        self._last_x, self._last_f = key, f
+        return f.copy()
+
+    def jac(self, x0: np.ndarray) -> np.ndarray:
+        """scipy.optimize._numdiff's dense '2-point' difference at x0 (unbounded)."""
+        f0 = self(x0)
+        sign_x0 = (x0 >= 0).astype(float) * 2 - 1
+        h = _FD_REL_STEP * sign_x0 * np.maximum(1.0, np.abs(x0))
+        J_t = np.empty((x0.size, f0.size))
+        for i in range(x0.size):
+            x1 = np.copy(x0)
+            x1[i] = x0[i] + h[i]
+            J_t[i] = (self(x1) - f0) / ((x0[i] + h[i]) - x0[i])
+        return J_t.T
+
+
+# MINPACK's termination codes -> success, as least_squares(method="lm") maps them (1-4 converged,
+# 0 improper input, 5 too many evaluations; 6-8, tolerances too small, are unmapped there too)
+_MINPACK_CONVERGED = {0: False, 1: True, 2: True, 3: True, 4: True, 5: False}
+_UNIT_DIAG = np.ones(4)  # least_squares' x_scale=1.0 as MINPACK's diag (mode 2)
+
+
 def fit_attitude(c_xy: np.ndarray, P_mrf: np.ndarray, T_mrf: np.ndarray, camera: CameraModel,
                  R_init: Rotation) -> tuple[Rotation, float, int, bool]:
-    """Levenberg-Marquardt on the quaternion of R_cam_mrf for matched centroid/light pairs."""
+    """Levenberg-Marquardt on the quaternion of R_cam_mrf for matched centroid/light pairs: MINPACK's
+    lmder through scipy.optimize.leastsq with the arguments least_squares(method="lm", x_scale=1.0,
+    tolerances 1e-15, max_nfev=2000) passes it, without least_squares' per-evaluation wrappers."""
     D = np.asarray(P_mrf, float) - np.asarray(T_mrf, float)
-    c = np.asarray(c_xy, float)
-
-    def resid(q: np.ndarray) -> np.ndarray:
-        n = np.linalg.norm(q)
-        Xc = Rotation.from_quat(q / n).apply(D)
-        r = (camera.project_cam(Xc) - c).ravel()
-        return np.append(r, n * n - 1.0)
-
-    q0 = R_init.as_quat()
-    res = least_squares(resid, q0, method="lm", x_scale=1.0, xtol=1e-15, ftol=1e-15, gtol=1e-15,
-                        max_nfev=2000)
-    q = res.x / np.linalg.norm(res.x)
-    rms = float(np.sqrt(np.mean(res.fun[:-1] ** 2)))
-    return Rotation.from_quat(q), rms, int(res.nfev), bool(res.success or res.status > 0)
+    c = np.ascontiguousarray(c_xy, dtype=float)
+    resid = _AttitudeResiduals(D, c, camera)
+    x, _, info, _, ier = leastsq(resid, R_init.as_quat(), Dfun=resid.jac, full_output=True, col_deriv=False,
+                                 ftol=1e-15, xtol=1e-15, gtol=1e-15, maxfev=2000, factor=100.0,
+                                 diag=_UNIT_DIAG.copy())
+    q = x / np.linalg.norm(x)
+    rms = float(np.sqrt(np.mean(info["fvec"][:-1] ** 2)))
+    return Rotation.from_quat(q), rms, int(info["nfev"]), _MINPACK_CONVERGED[ier]
 
 
 def solve_frame(c_xy: np.ndarray, lights_mrf: np.ndarray, T_mrf: np.ndarray, camera: CameraModel,

@@ -26,13 +26,48 @@ class Centroids:
         return len(self.xy_px)
 
 
+def _nonzero_bbox(binary: np.ndarray) -> tuple[int, int, int, int] | None:
+    """(r0, r1, c0, c1): the bounding box of a 2-D mask's non-zero pixels (None: all zero)."""
+    rows = np.flatnonzero(binary.any(axis=1))
+    if len(rows) == 0:
+        return None
+    cols = np.flatnonzero(binary.any(axis=0))
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+
+
+def connected_components(binary: np.ndarray, connectivity: int = 8
+                         ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, tuple[int, int]]:
+    """cv2.connectedComponentsWithStats of a binary image, computed on the bounding box of its
+    non-zero pixels only (a night frame is mostly black): (n, labels of the box, stats, centroids,
+    (r0, c0) the box's origin). Rows 1.. of stats and centroids are exactly the whole image's
+    (the box starts on an even row and column, so OpenCV's 2x2-block scan, whose order is the labels'
+    order, is the whole image's; image coordinates; a centroid is the component's integer coordinate
+    sum over its area, as OpenCV divides it); row 0, the background, is the box's."""
+    box = _nonzero_bbox(binary)
+    if box is None:
+        return 1, np.zeros((0, 0), np.int32), np.zeros((1, 5), np.int32), np.zeros((1, 2)), (0, 0)
+    r0, r1, c0, c1 = box
+    r0, c0 = r0 - r0 % 2, c0 - c0 % 2  # OpenCV labels 2x2 blocks in raster order: keep the image's block grid
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(np.ascontiguousarray(binary[r0:r1, c0:c1]),
+                                                               connectivity=connectivity)
+    stats = stats.copy()
+    stats[1:, cv2.CC_STAT_LEFT] += c0
+    stats[1:, cv2.CC_STAT_TOP] += r0
+    area = stats[1:, cv2.CC_STAT_AREA].astype(np.float64)
+    cents = cents.copy()
+    for k, off in ((0, c0), (1, r0)):  # the box's coordinate sums (exact integers), shifted
+        sums = np.rint(cents[1:, k] * area)
+        cents[1:, k] = (sums + off * area) / area
+    return n, labels, stats, cents, (r0, c0)
+
+
 def extract_centroids(image: np.ndarray, cfg: CentroidConfig = CentroidConfig()) -> Centroids:
     """Centroids of the lights in one 8-bit frame (grey or colour: colour is reduced to its max channel)."""
     img = np.asarray(image)
     if img.ndim == 3:
         img = img.max(axis=2)
     binary = (img >= cfg.threshold_dn).astype(np.uint8)
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(binary, connectivity=cfg.connectivity)
+    n, labels, stats, cents, (r0, c0) = connected_components(binary, cfg.connectivity)
     stats, cents = stats[1:], cents[1:]  # label 0 is the background
     w = stats[:, cv2.CC_STAT_WIDTH].astype(float)
     h = stats[:, cv2.CC_STAT_HEIGHT].astype(float)
@@ -43,14 +78,20 @@ def extract_centroids(image: np.ndarray, cfg: CentroidConfig = CentroidConfig())
         keep &= area <= cfg.max_area_px
     xy = cents[keep].astype(float)
     if cfg.weighting == "intensity" and keep.any():
-        # intensity-weighted centroid inside each kept component (vectorised with bincount)
-        lab = labels.ravel()
-        wts = img.ravel().astype(float) * (lab > 0)
-        rows, cols = np.indices(img.shape)
-        sw = np.bincount(lab, wts, minlength=n)
-        sx = np.bincount(lab, wts * cols.ravel(), minlength=n)
-        sy = np.bincount(lab, wts * rows.ravel(), minlength=n)
-        ids = np.nonzero(keep)[0] + 1
-        xy = np.column_stack([sx[ids] / sw[ids], sy[ids] / sw[ids]])
+        xy = _intensity_centroids(img[r0:r0 + labels.shape[0], c0:c0 + labels.shape[1]], labels, n,
+                                  np.nonzero(keep)[0] + 1, r0, c0)
     bbox = stats[keep][:, :4].astype(int)
     return Centroids(xy, area[keep].astype(int), bbox, int(n - 1))
+
+
+def _intensity_centroids(img: np.ndarray, labels: np.ndarray, n: int, ids: np.ndarray, r0: int, c0: int) -> np.ndarray:
+    """Intensity-weighted centroids (image coordinates) of components `ids` of a box's labels (the box
+    at (r0, c0) of the image): per component, the same sums in the same (raster) order as over the
+    whole image, so the result is the whole image's."""
+    lab = labels.ravel()
+    wts = img.ravel().astype(float) * (lab > 0)
+    rows, cols = np.indices(img.shape)
+    sw = np.bincount(lab, wts, minlength=n)
+    sx = np.bincount(lab, wts * (cols.ravel() + c0), minlength=n)
+    sy = np.bincount(lab, wts * (rows.ravel() + r0), minlength=n)
+    return np.column_stack([sx[ids] / sw[ids], sy[ids] / sw[ids]])

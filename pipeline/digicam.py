@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from hdtsim.pipeline.centroids import connected_components
 from hdtsim.pipeline.config import DigicamReadConfig
 
 
@@ -40,7 +41,7 @@ def led_blob(image: np.ndarray, cfg: DigicamReadConfig = DigicamReadConfig()) ->
     if img.size == 0:
         return Blob(0, (0, 0, 0, 0))
     binary = (img >= cfg.led_threshold_dn).astype(np.uint8)
-    n, _, stats, _ = cv2.connectedComponentsWithStats(binary, connectivity=8)
+    n, _, stats, _, _ = connected_components(binary, connectivity=8)
     if n <= 1:
         return Blob(0, (0, 0, 0, 0))
     k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))

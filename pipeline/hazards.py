@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.lib.stride_tricks import sliding_window_view
 from scipy import ndimage
 
@@ -158,6 +159,150 @@ def _solve3(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     return x
 
 
+@njit(cache=True)
+def _normal_equations(Hz: np.ndarray, sel: np.ndarray, A1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row n of (N, m) disc heights, the weighted normal equations of h = a + b du + c dv over the
+    selected bins: M = sum_k sel A_k A_k^T and y = sum_k sel Hz_k A_k, summed in k order (the order of
+    np.einsum's reduction loop, so y is bit-identical to einsum("...k,ki->...i", sel * Hz, A1); M's
+    terms are small multiples of bin_m² and sum exactly in any order). Unselected bins add exactly 0."""
+    N, m = Hz.shape
+    M = np.empty((N, 3, 3))
+    y = np.empty((N, 3))
+    for n in range(N):
+        s0 = su = sv = suu = suv = svv = 0.0
+        y0 = y1 = y2 = 0.0
+        for k in range(m):
+            if sel[n, k]:
+                h, u, v = Hz[n, k], A1[k, 1], A1[k, 2]
+                y0 += h * A1[k, 0]
+                y1 += h * u
+                y2 += h * v
+                s0 += A1[k, 0] * A1[k, 0]
+                su += A1[k, 0] * u
+                sv += A1[k, 0] * v
+                suu += u * u
+                suv += u * v
+                svv += v * v
+        M[n, 0, 0], M[n, 0, 1], M[n, 0, 2] = s0, su, sv
+        M[n, 1, 0], M[n, 1, 1], M[n, 1, 2] = su, suu, suv
+        M[n, 2, 0], M[n, 2, 1], M[n, 2, 2] = sv, suv, svv
+        y[n, 0], y[n, 1], y[n, 2] = y0, y1, y2
+    return M, y
+
+
+@njit(cache=True)
+def _kth_smallest(a: np.ndarray, n: int, k: int) -> float:
+    """The k-th smallest (0-based) of a[:n], by quickselect (reorders a[:n]: afterwards a[k+1:n] >= it)."""
+    lo, hi = 0, n - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        # median of three as the pivot
+        if a[mid] < a[lo]:
+            a[mid], a[lo] = a[lo], a[mid]
+        if a[hi] < a[lo]:
+            a[hi], a[lo] = a[lo], a[hi]
+        if a[hi] < a[mid]:
+            a[hi], a[mid] = a[mid], a[hi]
+        pivot = a[mid]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return a[k]
+
+
+@njit(cache=True)
+def _trimmed_selection(Hz: np.ndarray, plane: np.ndarray, valid: np.ndarray, keep_n: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Per row: the `keep_n` valid bins of smallest |Hz - plane| (the LTS C-step's kept set). Where the
+    keep_n-th and the next smallest residual tie, or a residual is NaN, the set depends on how a sort
+    breaks ties: such rows are flagged (`undecided`) for np.argsort to decide, as the reference does."""
+    N, m = Hz.shape
+    sel = np.zeros((N, m), dtype=np.bool_)
+    undecided = np.zeros(N, dtype=np.bool_)
+    res = np.empty(m)
+    buf = np.empty(m)
+    for n in range(N):
+        kn = keep_n[n]
+        cnt = 0
+        nan = False
+        for k in range(m):
+            if valid[n, k]:
+                r = abs(Hz[n, k] - plane[n, k])
+                nan |= np.isnan(r)
+                res[k] = r
+                buf[cnt] = r
+                cnt += 1
+        if kn <= 0 or cnt == 0:
+            continue
+        if nan:
+            undecided[n] = True
+            continue
+        if kn >= cnt:  # every valid bin ranks below keep_n
+            for k in range(m):
+                sel[n, k] = valid[n, k]
+            continue
+        t = _kth_smallest(buf, cnt, kn - 1)
+        if buf[kn:cnt].min() == t:
+            undecided[n] = True
+            continue
+        for k in range(m):
+            if valid[n, k] and res[k] <= t:
+                sel[n, k] = True
+    return sel, undecided
+
+
+def _lts_keep(Hz: np.ndarray, plane: np.ndarray, valid: np.ndarray, keep_n: np.ndarray) -> np.ndarray:
+    """(rank of |Hz - plane| along each row < keep_n) & valid, the rank by np.argsort (invalid bins
+    ranked last), computed with a selection where ties cannot matter. All arrays (N, m), keep_n (N,)."""
+    sel, undecided = _trimmed_selection(Hz, plane, valid, keep_n)
+    rows = np.nonzero(undecided)[0]
+    if len(rows):
+        res = np.where(valid[rows], np.abs(Hz[rows] - plane[rows]), np.inf)
+        rank = np.argsort(np.argsort(res, axis=1), axis=1)
+        sel[rows] = (rank < keep_n[rows, None]) & valid[rows]
+    return sel
+
+
+def _plane_fit(Hz: np.ndarray, sel: np.ndarray, A1: np.ndarray) -> np.ndarray:
+    """(N, 3) plane coefficients (a, b, c) per row of (N, m) disc heights over the selected bins."""
+    M, y = _normal_equations(Hz, sel, A1)
+    return _solve3(M, y)
+
+
+def _lts_plane_fit(Hz: np.ndarray, valid: np.ndarray, A1: np.ndarray, coverage: float, steps: int
+                   ) -> np.ndarray:
+    """Least trimmed squares by C-steps, started from the plain fit: keep the ceil(coverage * n) bins
+    of smallest residual, refit, until the kept set stops changing or after `steps` C-steps. Each row
+    is its own problem, so a row whose kept set stopped changing (a fixed point) leaves the iteration;
+    the result is the one of iterating all rows together until all have stopped."""
+    coef = _plane_fit(Hz, valid, A1)
+    keep_n = np.ceil(coverage * valid.sum(axis=1)).astype(np.int64)
+    w = valid.copy()
+    active = np.arange(len(Hz))
+    for _ in range(steps):
+        w_new = _lts_keep(Hz[active], np.einsum("...i,ki->...k", coef[active], A1), valid[active], keep_n[active])
+        coef[active] = _plane_fit(Hz[active], w_new, A1)
+        changed = np.any(w_new != w[active], axis=1)
+        w[active] = w_new
+        active = active[changed]
+        if not len(active):
+            break
+    return coef
+
+
 def slope_roughness(emap: ElevationMap, lander_diameter_m: float, cfg: HazardConfig = HazardConfig()
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per bin: slope (deg), roughness (m), and the known mask, from a robust plane over the lander disc."""
@@ -183,26 +328,12 @@ def slope_roughness(emap: ElevationMap, lander_diameter_m: float, cfg: HazardCon
         known &= gwin.max(axis=2) <= cfg.max_data_gap_m + 1e-9
     Hz = np.where(valid, H, 0.0)
     A1 = np.stack([np.ones_like(du), du, dv], axis=1)  # (m, 3)
-
-    def fit(w):
-        M = np.einsum("...k,ki,kj->...ij", w, A1, A1)
-        y = np.einsum("...k,ki->...i", w * Hz, A1)
-        return _solve3(M, y)
-
-    w = valid.astype(float)
-    coef = fit(w)
+    rows = (-1, Hz.shape[-1])
     if cfg.robust == "lts":
-        keep_n = np.ceil(cfg.lts_coverage * nval).astype(int)
-        for _ in range(cfg.lts_steps):
-            res = np.abs(Hz - np.einsum("...i,ki->...k", coef, A1))
-            res = np.where(valid, res, np.inf)
-            rank = np.argsort(np.argsort(res, axis=2), axis=2)
-            w_new = (rank < keep_n[..., None]) & valid
-            new = fit(w_new.astype(float))
-            if np.array_equal(w_new, w):
-                coef = new
-                break
-            w, coef = w_new.astype(float), new
+        coef = _lts_plane_fit(Hz.reshape(rows), valid.reshape(rows), A1, cfg.lts_coverage, cfg.lts_steps)
+    else:
+        coef = _plane_fit(Hz.reshape(rows), valid.reshape(rows), A1)
+    coef = coef.reshape(*Hz.shape[:-1], 3)
     plane = np.einsum("...i,ki->...k", coef, A1)  # the fitted plane at the disc's bin centres
     if cfg.roughness_from == "samples" and emap.height_max_m is not None and emap.offset_max_m is not None:
         # the highest and the lowest *sample* of each bin against the plane (evaluated where the sample

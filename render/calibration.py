@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 from scipy.spatial.transform import Rotation
 
 from hdtsim.core.digicam_schema import VIEWS_FORMAT
@@ -113,6 +114,21 @@ def views_document(measured: list[Pose], cal_cfg, files: list[str] | None = None
                       for f, T in zip(files, measured)]}
 
 
+@njit(cache=True)
+def _pixel_means(samples: np.ndarray, S: int) -> np.ndarray:
+    """Per pixel the mean (float64) of its S consecutive float32 samples: the sum in sample order,
+    then / S, as np.asarray(samples, float64).reshape(-1, S).mean(axis=1) computes it for S < 8
+    (bit-identical; from 8 terms on numpy sums pairwise)."""
+    n = samples.size // S
+    out = np.empty(n)
+    for i in range(n):
+        acc = np.float64(samples[i * S])
+        for k in range(1, S):
+            acc += np.float64(samples[i * S + k])
+        out[i] = acc / S
+    return out
+
+
 def _board_scene(cal_cfg):
     mi = mitsuba()
     hw = 0.5 * cal_cfg.square_m * (cal_cfg.squares_x + 1)
@@ -162,7 +178,11 @@ def render_board_radiance(cam: CameraModel, cal_cfg, view: BoardView, samples_ax
     inside = (ix >= 0) & (ix < cal_cfg.squares_x) & (iy >= 0) & (iy < cal_cfg.squares_y)
     black = inside & (((ix + iy) & 1) == 0)
     L = dr.select(valid, dr.select(black, cal_cfg.black_radiance_w_per_m2_sr, cal_cfg.white_radiance_w_per_m2_sr), 0.0)
-    Lp = np.asarray(L, dtype=np.float64).reshape(H * W, S).mean(axis=1)
+    L = np.asarray(L)
+    if S < 8:  # numpy sums fewer than 8 terms in order (pairwise from 8 on)
+        Lp = _pixel_means(np.ascontiguousarray(L, np.float32), S)
+    else:
+        Lp = np.asarray(L, dtype=np.float64).reshape(H * W, S).mean(axis=1)
     return Lp.reshape(H, W).astype(np.float32)
 
 

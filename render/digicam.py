@@ -30,6 +30,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hdtsim.render.camera_model import CameraModel, RayGrid
+from hdtsim.render.digicam_hits import HitAccumulator, scipy_ndtr, splat_psf, view_extent
 from hdtsim.render.variant import mitsuba
 
 
@@ -119,6 +120,7 @@ class DigicamRenderer:
         ok = self.light_of_shape >= 0
         self.radiance_of_shape[:n_shapes][ok] = lights.radiance_w_per_m2_sr[self.light_of_shape[ok]]
         self.rays = RayGrid(cam)  # per-pixel undistorted rays and their Jacobian
+        self._pix_scratch = np.zeros(0, np.int64)  # HitAccumulator's pixel slots, kept between batches
         mi = self.caster.mi
         f32 = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))  # noqa: E731
         self._grid_dr = [f32(self.rays.xy0[:, 0]), f32(self.rays.xy0[:, 1])] + [f32(self.rays.J[:, k]) for k in range(4)]
@@ -190,12 +192,8 @@ class DigicamRenderer:
         ok = (self._coarse_dir @ a.T) >= np.cos(np.minimum(lim, np.pi))[None, :]  # (G, M): within the cone
         out = box.copy()
         s = self.COARSE_STEP_PX
-        big = 1e9
-        cu, cv = self._coarse_uv[:, 0:1], self._coarse_uv[:, 1:2]
-        u0 = np.where(ok, cu, big).min(axis=0) - s
-        u1 = np.where(ok, cu, -big).max(axis=0) + s
-        v0 = np.where(ok, cv, big).min(axis=0) - s
-        v1 = np.where(ok, cv, -big).max(axis=0) + s
+        ext = view_extent(np.ascontiguousarray(ok), self._coarse_uv[:, 0].copy(), self._coarse_uv[:, 1].copy(), 1e9)
+        u0, u1, v0, v1 = ext[:, 0] - s, ext[:, 1] + s, ext[:, 2] - s, ext[:, 3] + s
         out[:, 0] = np.maximum(out[:, 0], u0)
         out[:, 1] = np.minimum(out[:, 1], u1)
         out[:, 2] = np.maximum(out[:, 2], v0)
@@ -204,7 +202,9 @@ class DigicamRenderer:
 
     def plan(self, poses, t0s: np.ndarray, exposure_s: float) -> dict:
         """The windows of a batch of exposures starting at t0s: per (frame, light, sub-frame) a lattice
-        window and the pose it is cast from, and per (frame, light) its sub-frame count."""
+        box and the pose it is cast from ("R", "t"; per box), and per (frame, light) its sub-frame
+        count ("nsub"). The rays cast are the box's lattice points within the disk of the window radius
+        (`disc_rows`): one window per box row, "box" its box."""
         c = self.cfg
         t0s = np.atleast_1d(np.asarray(t0s, float))
         B, L = len(t0s), len(self.lights.ids)
@@ -265,15 +265,18 @@ class DigicamRenderer:
         lu1, lv1 = np.minimum(lu1, n * W - 1), np.minimum(lv1, n * H - 1)
         nu, nv = np.maximum(lu1 - lu0 + 1, 0), np.maximum(lv1 - lv0 + 1, 0)
         keep = (nu > 0) & (nv > 0) & frontk & (self.shape_of_light[j] >= 0)
-        return {"B": B, "nsub": nsub, "frame": b[keep], "light": j[keep], "R": Rm[keep], "t": t[keep],
-                "n": n[keep], "lu0": lu0[keep], "lv0": lv0[keep], "nu": nu[keep], "nv": nv[keep],
-                "small": small.ravel()[fb][keep],
-                "weight": (self.lights.radiance_w_per_m2_sr[j] / (n.astype(float) ** 2 * ns))[keep]}
+        rows = disc_rows(lu0[keep], lu1[keep], lv0[keep], nv[keep], n[keep], uvk[keep], rwin[keep])
+        k = np.flatnonzero(keep)[rows["box"]]
+        weight = self.lights.radiance_w_per_m2_sr[j] / (n.astype(float) ** 2 * ns)
+        return {"B": B, "nsub": nsub, "R": Rm[keep], "t": t[keep], **rows, "frame": b[k], "light": j[k], "n": n[k],
+                "nv": np.ones(len(k), np.int64), "small": small.ravel()[fb][k], "weight": weight[k]}
 
     # ------------------------------------------------------------------ casting
     def window_rays(self, p: dict, sel: np.ndarray):
         """The lattice rays (a Dr.Jit Ray3f in the render frame, window-major, lattice row-major) of
-        windows `sel` of a plan, and per ray the scene shape index of its window's light."""
+        windows `sel` of a plan, and per ray the scene shape index of its window's light. A ray reads
+        its window's (run's) parameters and, through the run's box, the box's (lattice origin and
+        spacing, pose, light)."""
         mi, dr = self.caster.mi, self.caster.dr
         counts = (p["nu"][sel] * p["nv"][sel]).astype(np.int64)
         N = int(counts.sum())
@@ -283,36 +286,44 @@ class DigicamRenderer:
         Fl = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))  # noqa: E731
         g = U(gid)
         gat = lambda arr: dr.gather(type(arr), arr, g)  # noqa: E731
-        n = p["n"][sel].astype(np.float64)
+        boxes, box_of_run = np.unique(p["box"][sel], return_inverse=True)
+        gb = gat(U(box_of_run))
+        gatb = lambda arr: dr.gather(type(arr), arr, gb)  # noqa: E731
         local = dr.arange(mi.UInt32, N) - gat(U(starts))
         nu_g = dr.maximum(gat(U(p["nu"][sel])), 1)  # masked tail lanes gather 0: no division by it
         iv = local // nu_g
         iu = local - iv * nu_g
-        h = gat(Fl(1.0 / n))
-        # lattice coordinate relative to the window's first pixel keeps float32 exact enough
-        pu0 = np.floor((p["lu0"][sel] + 0.5) / n)  # pixel of the lattice column 0 (approx.)
-        pv0 = np.floor((p["lv0"][sel] + 0.5) / n)
-        fu0 = (p["lu0"][sel] + 0.5) / n - 0.5 - pu0
-        fv0 = (p["lv0"][sel] + 0.5) / n - 0.5 - pv0
-        du_ = gat(Fl(fu0)) + mi.Float(iu) * h  # u - pu0
-        dv_ = gat(Fl(fv0)) + mi.Float(iv) * h
+        # the lattice point's column and row in its box (a window is a run of a box row)
+        iu = iu + gat(U(p["iu_off"][sel]))
+        iv = iv + gat(U(p["iv_off"][sel]))
+        first = np.searchsorted(p["box"][sel], boxes)  # a run of each box: the box's own values
+        n = p["n"][sel][first].astype(np.float64)
+        h = gatb(Fl(1.0 / n))
+        # lattice coordinate relative to the box's first pixel keeps float32 exact enough
+        box_lu0, box_lv0 = p["box_lu0"][sel][first], p["box_lv0"][sel][first]
+        pu0 = np.floor((box_lu0 + 0.5) / n)  # pixel of the lattice column 0 (approx.)
+        pv0 = np.floor((box_lv0 + 0.5) / n)
+        fu0 = (box_lu0 + 0.5) / n - 0.5 - pu0
+        fv0 = (box_lv0 + 0.5) / n - 0.5 - pv0
+        du_ = gatb(Fl(fu0)) + mi.Float(iu) * h  # u - pu0
+        dv_ = gatb(Fl(fv0)) + mi.Float(iv) * h
         cu = dr.floor(du_ + 0.5)
         cvv = dr.floor(dv_ + 0.5)
         du = du_ - cu
         dv = dv_ - cvv
         W, H = self.cam.width_px, self.cam.height_px
-        pj = dr.clip(mi.Int32(cu) + gat(mi.Int32(pu0.astype(np.int32))), 0, W - 1)
-        pi = dr.clip(mi.Int32(cvv) + gat(mi.Int32(pv0.astype(np.int32))), 0, H - 1)
+        pj = dr.clip(mi.Int32(cu) + gatb(mi.Int32(pu0.astype(np.int32))), 0, W - 1)
+        pi = dr.clip(mi.Int32(cvv) + gatb(mi.Int32(pv0.astype(np.int32))), 0, H - 1)
         pix = mi.UInt32(pi * W + pj)
         x0, y0, j0, j1, j2, j3 = self._grid_dr
         x = dr.gather(mi.Float, x0, pix) + dr.gather(mi.Float, j0, pix) * du + dr.gather(mi.Float, j2, pix) * dv
         y = dr.gather(mi.Float, y0, pix) + dr.gather(mi.Float, j1, pix) * du + dr.gather(mi.Float, j3, pix) * dv
-        Rs = p["R"][sel]
-        r = [gat(Fl(Rs[:, a, c])) for a in range(3) for c in range(3)]
+        Rs = p["R"][boxes]
+        r = [gatb(Fl(Rs[:, a, c])) for a in range(3) for c in range(3)]
         d = mi.Vector3f(r[0] * x + r[1] * y + r[2], r[3] * x + r[4] * y + r[5], r[6] * x + r[7] * y + r[8])
-        o = p["t"][sel] - self.caster.origin_mrf_m
-        org = mi.Point3f(gat(Fl(o[:, 0])), gat(Fl(o[:, 1])), gat(Fl(o[:, 2])))
-        want = gat(mi.Int32(self.shape_of_light[p["light"][sel]].astype(np.int32)))
+        o = p["t"][boxes] - self.caster.origin_mrf_m
+        org = mi.Point3f(gatb(Fl(o[:, 0])), gatb(Fl(o[:, 1])), gatb(Fl(o[:, 2])))
+        want = gatb(mi.Int32(self.shape_of_light[p["light"][sel][first]].astype(np.int32)))
         return mi.Ray3f(org, dr.normalize(d)), want
 
     def _cast_windows(self, p: dict, sel: np.ndarray) -> np.ndarray:
@@ -338,7 +349,9 @@ class DigicamRenderer:
         HW = W * H
         counts = (p["nu"] * p["nv"]).astype(np.int64)
         rays = np.bincount(p["frame"], weights=counts, minlength=B).astype(np.int64)
-        hits_w, hits_lu, hits_lv = [], [], []
+        if len(self._pix_scratch) < B * HW:
+            self._pix_scratch = np.full(B * HW, -1, np.int64)
+        acc = HitAccumulator(p, W, H, self._pix_scratch)
         # cast in chunks of whole windows
         order = np.arange(len(counts))
         chunk = (np.cumsum(counts) - counts) // self.MAX_RAYS_PER_CAST
@@ -348,42 +361,15 @@ class DigicamRenderer:
             if len(sel) == 0:
                 continue
             idx = self._cast_windows(p, sel)
-            if len(idx) == 0:
-                continue
-            c = counts[sel]
-            st = np.cumsum(c) - c
-            g = np.searchsorted(st, idx, side="right") - 1
-            loc = idx - st[g]
-            w = sel[g]
-            hits_w.append(w)
-            hits_lu.append(p["lu0"][w] + loc % p["nu"][w])
-            hits_lv.append(p["lv0"][w] + loc // p["nu"][w])
-        binned = np.zeros(B * HW)
+            if len(idx):
+                acc.add(idx, sel, counts[sel])
+        binned = acc.binned
         splat = np.zeros(B * HW)
-        if hits_w:
-            w = np.concatenate(hits_w)
-            n = p["n"][w].astype(np.float64)
-            u = (np.concatenate(hits_lu) + 0.5) / n - 0.5
-            v = (np.concatenate(hits_lv) + 0.5) / n - 0.5
-            pj = np.clip(np.floor(u + 0.5).astype(np.int64), 0, W - 1)
-            pi = np.clip(np.floor(v + 0.5).astype(np.int64), 0, H - 1)
-            flat = p["frame"][w] * HW + pi * W + pj
-            wt = p["weight"][w]
-            sm = p["small"][w]
-            if (~sm).any():
-                binned += np.bincount(flat[~sm], weights=wt[~sm], minlength=B * HW)
-            if sm.any():
-                ou, ov = u[sm] - pj[sm], v[sm] - pi[sm]
-                # merge the hits of each quarter-pixel cell at their flux-weighted mean position (the
-                # splat is linear: the merged centroid is exact, the PSF shape error is second order)
-                cell = np.floor((ou + 0.5) * 4).astype(np.int64) * 4 + np.floor((ov + 0.5) * 4).astype(np.int64)
-                keys, inv = np.unique(flat[sm] * 16 + np.clip(cell, 0, 15), return_inverse=True)
-                wl = wt[sm]
-                sw = np.bincount(inv, weights=wl)
-                su = np.bincount(inv, weights=wl * ou) / sw
-                sv = np.bincount(inv, weights=wl * ov) / sw
-                fk = keys // 16
-                self._splat(fk // HW, (fk % HW) % W + su, (fk % HW) // W + sv, sw, splat)
+        if acc.n_touched:
+            # the hits of each quarter-pixel cell merged at their flux-weighted mean position (the splat
+            # is linear: the merged centroid is exact, the PSF shape error is second order)
+            self._splat(*acc.small_samples(), splat)
+        acc.release()
         out = []
         shape = (H, W)
         for f in range(B):
@@ -393,35 +379,45 @@ class DigicamRenderer:
         return out
 
     def _splat(self, f: np.ndarray, u: np.ndarray, v: np.ndarray, w: np.ndarray, out: np.ndarray) -> None:
-        """Add samples of frames f at focal-plane points (u, v) with weights w, blurred by the PSF's
-        Gaussian core and integrated exactly over each pixel (erf differences), into `out` (flat F*H*W)."""
-        from scipy.special import ndtr
-
+        """Samples of frames f at focal-plane points (u, v) with weights w, blurred by the PSF's Gaussian
+        core and integrated exactly over each pixel (erf differences), summed into `out` (flat F*H*W,
+        zero on entry)."""
         if len(u) == 0:
             return
-        W, H = self.cam.width_px, self.cam.height_px
-        s = self.psf.core_sigma_px
-        k = int(math.ceil(4.0 * s))
-        offs = np.arange(-k, k + 1)
-        j0 = np.floor(u + 0.5).astype(np.int64)
-        i0 = np.floor(v + 0.5).astype(np.int64)
-        du = (j0[:, None] + offs[None, :]) - u[:, None]
-        dv = (i0[:, None] + offs[None, :]) - v[:, None]
-        wx = ndtr((du + 0.5) / s) - ndtr((du - 0.5) / s)
-        wy = ndtr((dv + 0.5) / s) - ndtr((dv - 0.5) / s)
-        jj = j0[:, None] + offs[None, :]
-        ii = i0[:, None] + offs[None, :]
-        wx = np.where((jj >= 0) & (jj < W), wx, 0.0)
-        wy = np.where((ii >= 0) & (ii < H), wy, 0.0)
-        idx = (f[:, None, None] * (W * H) + np.clip(ii, 0, H - 1)[:, :, None] * W + np.clip(jj, 0, W - 1)[:, None, :])
-        contrib = w[:, None, None] * wy[:, :, None] * wx[:, None, :]
-        out += np.bincount(idx.ravel(), weights=contrib.ravel(), minlength=out.size)
+        s = float(self.psf.core_sigma_px)
+        splat_psf(scipy_ndtr(), np.ascontiguousarray(f, np.int64), np.ascontiguousarray(u, np.float64),
+                  np.ascontiguousarray(v, np.float64), np.ascontiguousarray(w, np.float64), s,
+                  int(math.ceil(4.0 * s)), self.cam.width_px, self.cam.height_px, out)
 
     def exposure_radiance(self, poses: "callable", t0: float, exposure_s: float) -> tuple["RadianceImage", int, int]:
         """Mean radiance over [t0, t0 + exposure_s]; `poses(t)` -> (Rotation[N], (N, 3))
         gives R_mrf_cam, t_mrf_cam. Returns (image, the most sub-frames of any light, rays)."""
         img, nsub, rays = self.render_exposures(poses, np.array([t0]), exposure_s)[0]
         return img, int(nsub.max(initial=1)), rays
+
+
+def disc_rows(lu0: np.ndarray, lu1: np.ndarray, lv0: np.ndarray, nv: np.ndarray, n: np.ndarray, uv: np.ndarray,
+              radius_px: np.ndarray) -> dict[str, np.ndarray]:
+    """Split lattice boxes (columns lu0..lu1, rows lv0..lv0 + nv - 1, n points a pixel, centred on
+    `uv` with half-size `radius_px`) into row runs that keep the lattice points within radius_px + 1/n
+    of the centre: the box's corners hold no point of the light's image (its radius bound plus the
+    window margin is radius_px), so their rays cannot meet it. Per run: "box", "lu0", "lv0", "nu"
+    (its lattice points), "iu_off", "iv_off" (its first point's column and row in the box),
+    "box_lu0", "box_lv0"; runs in box order, rows in increasing order."""
+    box = np.repeat(np.arange(len(nv)), nv)
+    iv = np.arange(len(box)) - np.repeat(np.cumsum(nv) - nv, nv)
+    nf = n[box].astype(np.float64)
+    lv = lv0[box] + iv
+    dv = (lv + 0.5) / nf - 0.5 - uv[box, 1]
+    reach = radius_px[box] + 1.0 / nf
+    half = np.sqrt(np.maximum(reach * reach - dv * dv, 0.0))
+    uc = uv[box, 0]
+    lo = np.maximum(np.ceil((uc - half + 0.5) * nf - 0.5).astype(np.int64), lu0[box])
+    hi = np.minimum(np.floor((uc + half + 0.5) * nf - 0.5).astype(np.int64), lu1[box])
+    ok = (np.abs(dv) <= reach) & (hi >= lo)
+    box, lo, hi, lv, iv = box[ok], lo[ok], hi[ok], lv[ok], iv[ok]
+    return {"box": box, "lu0": lo, "lv0": lv, "nu": hi - lo + 1, "iu_off": lo - lu0[box], "iv_off": iv,
+            "box_lu0": lu0[box], "box_lv0": lv0[box]}
 
 
 def light_table(truth, target_cfg=None) -> LightTable:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -78,6 +80,16 @@ def finish_frame(renderer: DigicamRenderer, dcfg, rad, t_start: float, led_t_s: 
     return ex.digitize(e, dcfg.exposure, rng), e, lit
 
 
+def _finish_and_write(renderer: DigicamRenderer, dcfg, run: RunDir, rad, t_start: float, led_t_s: float | None,
+                      seed: int, k: int, exr_dir) -> float:
+    """Frame k from its radiance to its files (PNG, optional EXR); returns the LED lit fraction."""
+    img, e, lit = finish_frame(renderer, dcfg, rad, t_start, led_t_s, frame_rng(seed, k))
+    dio.write_png(dio.frame_path(run, k), img)
+    if dcfg.write_exr:
+        dio.write_exr(exr_dir / f"{k:06d}.exr", e)
+    return lit
+
+
 def render_frame(renderer: DigicamRenderer, dcfg, poses: PoseFn, t_start: float, led_t_s: float | None,
                  rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, int, float]:
     """One recorded frame: (8-bit image, expected electrons, most sub-frames of any light, LED lit fraction)."""
@@ -114,19 +126,32 @@ def simulate_digicam(run: RunDir, dcfg, target_truth, model: SceneModel, poses: 
     R_mid, t_mid = poses(ft.t_mid_s) if F else (None, np.zeros((0, 3)))
     truth_rows = []
     nb = dcfg.sampling.batch_frames
-    for k0 in range(0, F, nb):
-        ks = np.arange(k0, min(F, k0 + nb))
-        rendered = renderer.render_exposures(poses, ft.t_exposure_start_s[ks], ft.exposure_s)
-        lts = renderer.light_truths(R_mid[ks], t_mid[ks])
-        for k, (rad, n_sub, _), lt in zip(ks, rendered, lts):
-            img, e, lit = finish_frame(renderer, dcfg, rad, float(ft.t_exposure_start_s[k]), led_t_s, frame_rng(seed, int(k)))
-            dio.write_png(dio.frame_path(run, int(k)), img)
-            if dcfg.write_exr:
-                dio.write_exr(exr_dir / f"{k:06d}.exr", e)
-            if lit > 0 and led_frame is None:
-                led_frame = int(k)
-            n_sub_all.append(n_sub)
-            truth_rows.append((k, n_sub, lit, lt))
+    pending: deque = deque()  # (k, n_sub, light truth, future lit fraction), in frame order
+
+    def collect():
+        nonlocal led_frame
+        k, n_sub, lt, fut = pending.popleft()
+        lit = fut.result()
+        if lit > 0 and led_frame is None:
+            led_frame = k
+        n_sub_all.append(n_sub)
+        truth_rows.append((k, n_sub, lit, lt))
+
+    # a frame's exposure, noise and files (numpy, RNG fills and PNG coding release the GIL) run on a
+    # second thread while the next batch is planned and cast; each frame has its own noise stream
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="digicam-finish") as finisher:
+        for k0 in range(0, F, nb):
+            ks = np.arange(k0, min(F, k0 + nb))
+            rendered = renderer.render_exposures(poses, ft.t_exposure_start_s[ks], ft.exposure_s)
+            lts = renderer.light_truths(R_mid[ks], t_mid[ks])
+            for k, (rad, n_sub, _), lt in zip(ks, rendered, lts):
+                fut = finisher.submit(_finish_and_write, renderer, dcfg, run, rad, float(ft.t_exposure_start_s[k]),
+                                      led_t_s, seed, int(k), exr_dir)
+                pending.append((int(k), n_sub, lt, fut))
+            while len(pending) > 2 * nb:  # at most two batches of radiance images held
+                collect()
+        while pending:
+            collect()
     secs["frames"] = time.perf_counter() - t1
 
     q = R_mid.as_quat() if F else np.zeros((0, 4))

@@ -89,6 +89,14 @@ def _dn(e: np.ndarray, exp_cfg) -> np.ndarray:
 _TABLES: dict = {}
 
 
+def _poisson_pmf(n: np.ndarray, lam: float) -> np.ndarray:
+    """scipy.stats.poisson.pmf(n, lam) for n >= 0, lam >= 0, by its own formula
+    exp(xlogy(n, lam) - gammaln(n + 1) - lam) (bit-identical), without importing scipy.stats."""
+    from scipy.special import gammaln, xlogy
+
+    return np.exp(xlogy(n, lam) - gammaln(n + 1) - lam)
+
+
 def background_dn_table(lam: float, exp_cfg) -> tuple[np.ndarray, np.ndarray]:
     """The exact distribution of the dN of a pixel with mean `lam` electrons (small): Poisson shot
     noise, the full well, Gaussian read noise, gain, black, rounding and clipping. (values, CDF)."""
@@ -96,10 +104,9 @@ def background_dn_table(lam: float, exp_cfg) -> tuple[np.ndarray, np.ndarray]:
     if key in _TABLES:
         return _TABLES[key]
     from scipy.special import ndtr
-    from scipy.stats import poisson
 
     n = np.arange(int(lam + 12 * math.sqrt(lam) + 40))
-    pn = poisson.pmf(n, lam)
+    pn = _poisson_pmf(n, lam)
     e = np.minimum(n, exp_cfg.full_well_e).astype(np.float64)
     ks = np.arange(256, dtype=np.float64)
     lo = (ks - exp_cfg.black_level_dn - 0.5) / exp_cfg.gain_dn_per_e  # dN = k  <=>  lo <= e < hi

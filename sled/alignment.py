@@ -19,6 +19,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from hdtsim.core.frames import Pose
+from hdtsim.sled.rotations import compose
 
 CAMERA_FLIP = Rotation.from_matrix(np.diag([-1.0, -1.0, 1.0]))
 FIXED_SENSORS = ("lidar", "digicam", "imu", "retro")
@@ -147,7 +148,7 @@ def sensor_kinematics(traj, T_bench_s: Pose, t) -> dict[str, np.ndarray | Rotati
     Rs_inv = T_bench_s.rotation.inv()
     return {
         "position_m": pos, "velocity_m_s": vel, "acceleration_m_s2": acc,
-        "rotation": R * T_bench_s.rotation,
+        "rotation": compose(R, T_bench_s.rotation),
         "angular_velocity_rad_s": Rs_inv.apply(w),
         "angular_acceleration_rad_s2": Rs_inv.apply(al),
     }

@@ -23,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
+from numba import njit
 
 from hdtsim.core.frames import Pose
 from hdtsim.sled.alignment import sensor_kinematics
@@ -86,6 +86,23 @@ def flicker_components(bias_instability: float, band_s: tuple[float, float]) -> 
     return T, sigma
 
 
+@njit(cache=True)
+def gauss_markov_filter(c: float, phi: float, w: np.ndarray, z0: np.ndarray) -> np.ndarray:
+    """y[k] = phi y[k-1] + c w[k] down each column of w (n, axes), started from phi y[-1] = z0:
+    scipy.signal.lfilter([c], [1, -phi], w, axis=0, zi=z0[None, :]) operation for operation (its
+    transposed direct form: y = z + c w, then z = w 0 - y (-phi)), so bit-identical, without
+    importing scipy.signal (a second of start-up)."""
+    n, m = w.shape
+    y = np.empty((n, m))
+    for j in range(m):
+        z = z0[j]
+        for k in range(n):
+            yk = z + c * w[k, j]
+            y[k, j] = yk
+            z = w[k, j] * 0.0 - yk * (-phi)
+    return y
+
+
 def flicker_noise(n: int, dt: float, bias_instability: float, band_s, rng: np.random.Generator,
                   axes: int = 3) -> np.ndarray:
     """(n, axes) bias-instability process: a sum of stationary Gauss-Markov processes."""
@@ -98,8 +115,7 @@ def flicker_noise(n: int, dt: float, bias_instability: float, band_s, rng: np.ra
         if sigma == 0.0:
             continue
         c = sigma * np.sqrt(1.0 - phi * phi)
-        y, _ = lfilter([c], [1.0, -phi], w, axis=0, zi=(phi * x0)[None, :])
-        out += y
+        out += gauss_markov_filter(float(c), float(phi), w, phi * x0)
     return out
 
 

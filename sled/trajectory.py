@@ -2,9 +2,10 @@
 
 A `Trajectory` is a continuous, twice-differentiable representation of the bench's motion: a
 quintic interpolating B-spline for the position of the bench origin (C4) and a cubic rotation
-spline (scipy `RotationSpline`, C2) for R_mrf_bench. Everything derived from it (IMU increments,
-LDM ranges, LIDAR pulse poses, camera poses) is computed from these splines, so the splines *are*
-the truth: their derivatives are exact, not estimates.
+spline (scipy's `RotationSpline`, C2; sled.rotations evaluates it bit-identically, faster) for
+R_mrf_bench. Everything derived from it (IMU increments, LDM ranges, LIDAR pulse poses, camera
+poses) is computed from these splines, so the splines *are* the truth: their derivatives are exact,
+not estimates.
 
 `build_trajectory` makes the hdt1b-style run (release, rocket burn, coast through the measurement
 window, water brake to rest) over the surveyed track with seeded track deviations, the quasi-static
@@ -18,10 +19,11 @@ from typing import Mapping
 import numpy as np
 from scipy.interpolate import BSpline, CubicSpline, make_interp_spline
 from scipy.optimize import brentq
-from scipy.spatial.transform import Rotation, RotationSpline
+from scipy.spatial.transform import Rotation
 
 from hdtsim.core.config import ConfigError
 from hdtsim.core.frames import Pose
+from hdtsim.sled.rotations import RotationSpline
 
 _T_TOL = 1e-9
 

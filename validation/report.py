@@ -66,11 +66,11 @@ def build_report(val: Validation, manifest: dict[str, Any]) -> HtmlReport:
     rep.paragraph("truth_truth is the truth system (LDM position + digicam attitude): its error against exact truth "
                   "is what the physical test could never measure.", "note")
     if val.plots["trajectories"]:
-        rep.figure(trajectories_figure(val.plots["trajectories"]), "Position and attitude of the bench, every trajectory",
-                   name="fig09_trajectories")
+        rep.figure_job(trajectories_figure, (val.plots["trajectories"],),
+                       "Position and attitude of the bench, every trajectory", name="fig09_trajectories", weight=1.5)
     if val.plots["errors"]:
-        rep.figure(trajectory_errors_figure(val.plots["errors"]), "Errors against the exact trajectory",
-                   name="fig09_errors")
+        rep.figure_job(trajectory_errors_figure, (val.plots["errors"],), "Errors against the exact trajectory",
+                       name="fig09_errors", weight=1.5)
 
     # point clouds
     pts = val.plots["points"]
@@ -82,13 +82,13 @@ def build_report(val: Validation, manifest: dict[str, Any]) -> HtmlReport:
         if best:
             p = pts[best]
             panels.append((f"motion corrected ({best}), front view of the wall", p[:, :2], "u along the wall (m)|v up (m)"))
-        rep.figure(point_cloud_figure(panels), "Raw samples in the LIDAR frame and motion-corrected samples on the wall",
-                   name="fig10_points")
+        rep.figure_job(point_cloud_figure, (panels,),
+                       "Raw samples in the LIDAR frame and motion-corrected samples on the wall", name="fig10_points")
         side = [(f"{n}: side view (height w above the face)", pts[n][:, [0, 2]], "u along the wall (m)|w (m)")
                 for n in ("truth_truth", "flight_truth", "exact") if n in pts]
         if side:
-            rep.figure(point_cloud_figure(side, equal_aspect=False), "Side views of the motion-corrected samples "
-                       "(Fig. 11): the hemispheres stand out of the face", name="fig11_side")
+            rep.figure_job(point_cloud_figure, (side,), "Side views of the motion-corrected samples "
+                           "(Fig. 11): the hemispheres stand out of the face", name="fig11_side", equal_aspect=False)
 
     # residuals
     if val.plots["residuals"]:
@@ -102,7 +102,8 @@ def build_report(val: Validation, manifest: dict[str, Any]) -> HtmlReport:
                              s["near_hazard"]["mean_m"], s["near_hazard"]["std_m"], s["near_hazard"]["n"]])
         rep.table(["trajectory", "all: mean (m)", "all: std (m)", "all: n", "near hazard: mean (m)",
                    "near hazard: std (m)", "near hazard: n"], rows)
-        rep.figure(residual_histograms_figure(val.plots["residuals"]), "Residual histograms", name="fig12_residuals")
+        rep.figure_job(residual_histograms_figure, (val.plots["residuals"],), "Residual histograms",
+                       name="fig12_residuals", weight=2.0)
 
     # hazards
     if val.plots["maps"]:
@@ -130,21 +131,23 @@ def build_report(val: Validation, manifest: dict[str, Any]) -> HtmlReport:
             u, v = z["u_centres_m"], z["v_centres_m"]
             b = float(z["bin_m"])
             extent = (u[0] - b / 2, u[-1] + b / 2, v[0] - b / 2, v[-1] + b / 2)
-            rep.figure(maps_figure({"elevation": z["height_m"], "slope_deg": z["slope_deg"], "roughness": z["roughness_m"],
-                                    "safety": z["safety"]}, extent, f"{name}: elevation, slope, roughness, safe map",
-                                   {"slope_deg": 15.0, "roughness": 0.5}),
-                       f"Hazard maps, {name}", name=f"fig13_maps_{name}")
+            rep.figure_job(maps_figure, ({"elevation": z["height_m"], "slope_deg": z["slope_deg"],
+                                          "roughness": z["roughness_m"], "safety": z["safety"]}, extent,
+                                         f"{name}: elevation, slope, roughness, safe map",
+                                         {"slope_deg": 15.0, "roughness": 0.5}),
+                           f"Hazard maps, {name}", name=f"fig13_maps_{name}", weight=3.0)
             from_frame = lambda p: np.column_stack([(p - z["frame_origin_m"]) @ z["frame_e_u"],  # noqa: E731
                                                     (p - z["frame_origin_m"]) @ z["frame_e_v"]])
             hz = entry.get("hemispheres_mrf")
             site = m["site"].get(name, {})
             site_uv = np.array([site["u_m"], site["v_m"]]) if site.get("u_m") is not None and "skipped" not in site else None
             if hz is not None:
-                rep.figure(safe_map_with_hazards_figure(z["safety"], extent, from_frame(hz["centres"]), hz["radii"],
-                                                        entry["detected"], site_uv, float(z["lander_diameter_m"]),
-                                                        f"{name}: safe map with the true hazards (dashed: missed)"),
-                           f"Safe map and true hazards, {name}", name=f"fig14_safe_{name}")
+                rep.figure_job(safe_map_with_hazards_figure,
+                               (z["safety"], extent, from_frame(hz["centres"]), hz["radii"], entry["detected"], site_uv,
+                                float(z["lander_diameter_m"]), f"{name}: safe map with the true hazards (dashed: missed)"),
+                               f"Safe map and true hazards, {name}", name=f"fig14_safe_{name}")
 
     rep.heading("Timings")
     rep.table(["stage", "seconds"], [[k, v] for k, v in manifest.get("timings_s", {}).items()])
+    rep.render_figures()  # all at once: in parallel where the machine allows (validation.html)
     return rep
