@@ -106,11 +106,12 @@ def simulate_sled(sled_cfg, instruments_cfg, target_truth, seed: int) -> SledRun
     qf = simulate_qflex(traj, exact, site, ic.qflex, stream(seed, "sled.qflex"))
     secs["qflex"] = time.perf_counter() - t0
 
-    trng = stream(seed, "sled.timing")
+    # each instrument's time-tag jitter from its own stream, so changing one instrument's rate does
+    # not change another's draws
     sig = ic.timing.time_tag_sigma_s
-    imu["t_tag_s"] = _jitter(imu["t_s"], sig, trng)
-    ldm["t_tag_s"] = _jitter(ldm["t_s"], sig, trng)
-    qf["t_tag_s"] = _jitter(qf["t_s"], sig, trng)
+    imu["t_tag_s"] = _jitter(imu["t_s"], sig, stream(seed, "sled.timing.imu"))
+    ldm["t_tag_s"] = _jitter(ldm["t_s"], sig, stream(seed, "sled.timing.ldm"))
+    qf["t_tag_s"] = _jitter(qf["t_s"], sig, stream(seed, "sled.timing.qflex"))
 
     led = led_activation_time_s(ic.timing, traj)
     if not traj.t_start_s <= led <= traj.t_end_s:

@@ -84,3 +84,20 @@ def test_cli_simulate_writes_a_complete_run(tmp_path):
     r = CliRunner().invoke(app, ["simulate", "small", "--out", str(bad), "--set", "sled.profile.brake_decel_m_s2=1.0"])
     assert r.exit_code == 2
     assert "sled.profile" in r.output and not bad.exists()
+
+
+def test_time_tag_jitter_streams_are_per_instrument():
+    """Each instrument's time-tag jitter has its own stream: changing the IMU's rate leaves the LDM's
+    and the accelerometers' jitter exactly as it was; the jitter itself has the configured sigma."""
+    from stats_helper import assert_normal
+
+    tc, sc, ic, _ = load_sections("small")
+    truth = build_truth(tc)
+    timing = ic.timing.model_copy(update={"time_tag_sigma_s": 1e-4})
+    a = simulate_sled(sc, ic.model_copy(update={"timing": timing}), truth, 5)
+    imu_fast = ic.imu.model_copy(update={"rate_hz": 2 * ic.imu.rate_hz})
+    b = simulate_sled(sc, ic.model_copy(update={"timing": timing, "imu": imu_fast}), truth, 5)
+    assert len(b.imu["t_s"]) > len(a.imu["t_s"])
+    np.testing.assert_array_equal(a.ldm["t_tag_s"], b.ldm["t_tag_s"])
+    np.testing.assert_array_equal(a.qflex["t_tag_s"], b.qflex["t_tag_s"])
+    assert_normal(a.ldm["t_tag_s"] - a.ldm["t_s"], 0.0, 1e-4)
