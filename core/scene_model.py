@@ -83,19 +83,19 @@ class SceneModel:
     def part_by_id(self) -> dict[int, ScenePart]:
         return {p.part_id: p for p in self.parts}
 
-    @property
-    def part_kind(self) -> dict[int, str]:
-        out = {p.part_id: p.kind for p in self.parts}
+    def _by_part(self, attr: str) -> dict[int, str]:
+        out = {p.part_id: getattr(p, attr) for p in self.parts}
         if self.ground is not None:
             out[self.ground.part_id] = "ground"
         return out
 
     @property
+    def part_kind(self) -> dict[int, str]:
+        return self._by_part("kind")
+
+    @property
     def part_name(self) -> dict[int, str]:
-        out = {p.part_id: p.name for p in self.parts}
-        if self.ground is not None:
-            out[self.ground.part_id] = "ground"
-        return out
+        return self._by_part("name")
 
     @property
     def ground_id(self) -> int:

@@ -83,10 +83,6 @@ class BeamLayout:
     def max_offset_rad(self) -> float:
         return float(self.offset_rad.max()) if self.n else 0.0
 
-    @property
-    def half_angle_rad(self) -> float:
-        return self.divergence_rad / 2
-
     def transverse_offsets(self) -> np.ndarray:
         """(N, 2) tan(offset) * (cos az, sin az): offsets on a unit-distance plane."""
         t = np.tan(self.offset_rad)

@@ -32,14 +32,6 @@ class SceneBundle:
     model: SceneModel | None = None  # the scene model this is a view of
     extra: dict = field(default_factory=dict)
 
-    def part_of_shape_index(self, shape_index: np.ndarray) -> np.ndarray:
-        """Part id for each shape_index (0 for a miss: shape_index out of range)."""
-        idx = np.asarray(shape_index, dtype=np.int64)
-        out = np.zeros(idx.shape, np.int32)
-        ok = (idx >= 0) & (idx < len(self.shape_part_id))
-        out[ok] = self.shape_part_id[idx[ok]]
-        return out
-
 
 def _mi_mesh(mi, name: str, vertices: np.ndarray, faces: np.ndarray):
     m = mi.Mesh(name, len(vertices), len(faces), has_vertex_normals=False)
