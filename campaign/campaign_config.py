@@ -31,7 +31,16 @@ from typing import Annotated, Any, Literal, Optional, Union
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from hdtsim.core.config import ConfigError, FieldError, StrictModel, format_validation_error
+from hdtsim.core.config import ConfigError, FieldError, Name, Seed, StrictModel, Text, format_validation_error
+
+# Bounds (docs/limits.md). Swept values are validated as scenario fields when the cases are expanded;
+# these bound the campaign itself: at most MAX_CASES cases (each is validated on loading, ~2 ms, and
+# runs for seconds to minutes), finite distribution parameters, logspace exponents within float range.
+MAX_CASES = 100_000
+MAX_AXIS_VALUES = 100_000
+Num = Annotated[float, Field(ge=-1e15, le=1e15)]
+Exponent = Annotated[float, Field(ge=-300, le=300)]  # a logspace end (decades): 10**300 is still finite
+Count = Annotated[int, Field(ge=1, le=MAX_AXIS_VALUES)]
 
 DistName = Literal["uniform", "loguniform", "normal", "lognormal", "integers", "choice"]
 
@@ -40,13 +49,14 @@ class RandomAxis(StrictModel):
     """`n` draws from a distribution, from the campaign seed's stream `campaign.sweep.<path>`."""
 
     dist: DistName
-    n: Annotated[int, Field(ge=1, le=100000)]
-    low: Optional[float] = None      # uniform, loguniform, integers (inclusive)
-    high: Optional[float] = None     # uniform, loguniform, integers (inclusive)
-    mean: Optional[float] = None     # normal; lognormal: mean of the underlying normal
-    std: Optional[Annotated[float, Field(ge=0)]] = None  # normal; lognormal: sigma of the underlying normal
-    values: Optional[list[Any]] = None  # choice
-    weights: Optional[list[Annotated[float, Field(ge=0)]]] = None  # choice (normalised)
+    n: Count
+    low: Optional[Num] = None      # uniform, loguniform, integers (inclusive)
+    high: Optional[Num] = None     # uniform, loguniform, integers (inclusive)
+    mean: Optional[Num] = None     # normal; lognormal: mean of the underlying normal
+    std: Optional[Annotated[float, Field(ge=0, le=1e15)]] = None  # normal; lognormal: sigma of the underlying normal
+    values: Optional[Annotated[list[Any], Field(max_length=MAX_AXIS_VALUES)]] = None  # choice
+    # choice (normalised)
+    weights: Optional[Annotated[list[Annotated[float, Field(ge=0, le=1e15)]], Field(max_length=MAX_AXIS_VALUES)]] = None
     round: Optional[Annotated[int, Field(ge=0, le=15)]] = None  # decimals to round floats to
 
     @model_validator(mode="after")
@@ -60,6 +70,8 @@ class RandomAxis(StrictModel):
             raise FieldError("high", "must not be smaller than low")
         if self.dist == "loguniform" and self.low <= 0:
             raise FieldError("low", "must be positive for loguniform")
+        if self.dist == "lognormal" and self.mean + 10 * self.std > 700:
+            raise FieldError("mean", "exp(mean + 10 std) overflows a float: mean + 10 std must stay below 700")
         if self.dist == "choice":
             if not self.values:
                 raise FieldError("values", "must not be empty")
@@ -74,13 +86,20 @@ class RandomAxis(StrictModel):
 class Axis(StrictModel):
     """One sweep axis over a config field named by its dotted path (list items by index)."""
 
-    path: str
-    values: Optional[list[Any]] = None
-    linspace: Optional[tuple[float, float, Annotated[int, Field(ge=1)]]] = None
-    logspace: Optional[tuple[float, float, Annotated[int, Field(ge=1)]]] = None
+    path: Annotated[str, Field(max_length=500)]
+    values: Optional[Annotated[list[Any], Field(max_length=MAX_AXIS_VALUES)]] = None
+    linspace: Optional[tuple[Num, Num, Count]] = None
+    logspace: Optional[tuple[Exponent, Exponent, Count]] = None
     random: Optional[RandomAxis] = None
     # names for `values` (e.g. light layouts): the results table records the name, not the value
-    labels: Optional[list[str]] = None
+    labels: Optional[Annotated[list[Name], Field(max_length=MAX_AXIS_VALUES)]] = None
+
+    def size(self) -> int:
+        if self.values is not None:
+            return len(self.values)
+        if self.random is not None:
+            return self.random.n
+        return int((self.linspace or self.logspace)[2])
 
     @field_validator("path")
     @classmethod
@@ -109,7 +128,7 @@ class Axis(StrictModel):
 
 class Sweep(StrictModel):
     combine: Literal["grid", "zip"] = "grid"
-    axes: list[Axis] = Field(default_factory=list)
+    axes: list[Axis] = Field(default_factory=list, max_length=100)
 
     @model_validator(mode="after")
     def _check(self) -> "Sweep":
@@ -122,15 +141,29 @@ class Sweep(StrictModel):
 
 
 class CampaignConfig(StrictModel):
-    name: str = "campaign"
-    description: str = ""
-    base: str = "small"
-    overrides: Union[dict[str, Any], list[str]] = Field(default_factory=dict)
-    seed: Annotated[int, Field(ge=0)] = 0
-    repetitions: Annotated[int, Field(ge=1, le=100000)] = 1
-    stages: Optional[list[str]] = None
+    name: Name = "campaign"
+    description: Text = ""
+    base: Annotated[str, Field(max_length=4096)] = "small"
+    overrides: Union[Annotated[dict[Annotated[str, Field(max_length=500)], Any], Field(max_length=10_000)],
+                     Annotated[list[Annotated[str, Field(max_length=100_000)]], Field(max_length=10_000)]] = \
+        Field(default_factory=dict)
+    seed: Seed = 0
+    repetitions: Annotated[int, Field(ge=1, le=MAX_CASES)] = 1
+    stages: Optional[Annotated[list[Name], Field(max_length=20)]] = None
     keep: Literal["all", "metrics"] = "all"
     sweep: Sweep = Sweep()
+
+    @model_validator(mode="after")
+    def _n_cases(self) -> "CampaignConfig":
+        import math
+
+        sizes = [ax.size() for ax in self.sweep.axes]
+        points = (math.prod(sizes) if self.sweep.combine == "grid" else min(sizes)) if sizes else 1
+        n = points * self.repetitions
+        if n > MAX_CASES:
+            raise FieldError("sweep" if sizes else "repetitions",
+                             f"{n} cases ({points} sweep points x {self.repetitions} repetitions); at most {MAX_CASES}")
+        return self
 
     @field_validator("stages")
     @classmethod

@@ -6,14 +6,16 @@ so a bad override fails like a bad file: with its dotted path and the reason.
 """
 from __future__ import annotations
 
+import functools
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Iterable
 
 import yaml
-from pydantic import Field, ValidationError
+from pydantic import Field, ValidationError, model_validator
 
-from hdtsim.core.config import ConfigError, StrictModel, content_hash, format_validation_error
+from hdtsim.core.config import (MAX_NAME_LEN, ConfigError, FieldError, Seed, StrictModel, Text, content_hash,
+                                 format_validation_error)
 from hdtsim.core.yamlio import YamlError, load_yaml
 from hdtsim.lidarsim.config import LidarConfig
 from hdtsim.pipeline.config import PipelineConfig
@@ -24,9 +26,9 @@ from hdtsim.validation.config import ValidationConfig
 
 
 class Scenario(StrictModel):
-    name: str = "custom"
-    description: str = ""
-    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 0
+    name: Annotated[str, Field(max_length=MAX_NAME_LEN)] = "custom"
+    description: Text = ""
+    seed: Seed = 0
     target: TargetConfig = TargetConfig()
     sled: SledConfig = SledConfig()
     instruments: InstrumentsConfig = InstrumentsConfig()
@@ -34,6 +36,26 @@ class Scenario(StrictModel):
     digicam: DigicamConfig = DigicamConfig()
     pipeline: PipelineConfig = PipelineConfig()
     validation: ValidationConfig = ValidationConfig()
+
+    @model_validator(mode="after")
+    def _sled_fits_the_track(self) -> "Scenario":
+        """The sled's profile against the target's track (the sections meet here): it must reach the brake,
+        stop before the track's end and open its window after the start; the LED and the sled survey
+        must fall inside the record. The same rules as the sled simulation's, checked at load time so a
+        run is refused before anything is written."""
+        pc = self.sled.profile
+        events, why = profile_events(self)
+        if why is not None:
+            raise FieldError(*why)
+        t0, t1 = -pc.pre_release_s, events["rest"] + pc.post_rest_s  # inside the knots' span
+        led = self.instruments.timing.led_time_s
+        if led is not None and not t0 <= led <= t1:
+            raise FieldError("instruments.timing.led_time_s", f"{led} s is outside the record [{t0:.3f}, {t1:.3f}] s")
+        st = self.sled.survey.time_s
+        if st is not None and st < t0:
+            raise FieldError("sled.survey.time_s", f"{st} s is before the record starts ({t0:.3f} s: "
+                                                   "sled.profile.pre_release_s before release)")
+        return self
 
     def to_dict(self) -> dict[str, Any]:
         return self.model_dump(mode="json")
@@ -43,6 +65,24 @@ class Scenario(StrictModel):
 
     def section_hash(self, section: str) -> str:
         return content_hash(getattr(self, section).model_dump(mode="json"))
+
+
+def profile_events(sc: "Scenario") -> tuple[dict[str, float], tuple[str, str] | None]:
+    """The named instants of the sled's run (release, burnout, window_start, target_pass, window_end,
+    brake_start, rest: test time, s) and None; or ({}, (field, reason)) when the profile does not fit the
+    target's track. sled.trajectory.build_profile's own rules, from the scenario alone."""
+    return _profile_events(sc.sled.profile, float(sc.target.wall.origin_mrf_m[2]), float(sc.target.track.length_m))
+
+
+@functools.lru_cache(maxsize=512)
+def _profile_events(pc, z_target_m: float, track_length_m: float) -> tuple[dict[str, float], tuple[str, str] | None]:
+    # a few ms of root finding: cached by value (the profile section is immutable)
+    from hdtsim.sled.trajectory import build_profile
+
+    try:
+        return dict(build_profile(pc, z_target_m, track_length_m).events), None
+    except ConfigError as exc:
+        return {}, exc.errors[0]
 
 
 def builtin_names() -> list[str]:

@@ -3,6 +3,8 @@
 `load_yaml(data, source)` is PyYAML's safe loader (no Python objects) with limits:
 - the text: at most MAX_BYTES, strict UTF-8 (a file in another encoding is refused, naming it);
 - nesting depth at most MAX_DEPTH (a 1 000-level nesting would exhaust the recursion limit);
+- at most MAX_NODES nodes, counted as they are composed (a 4 MiB flow list of 2 million items took
+  150 s to build before it was counted);
 - aliases: at most MAX_ALIASES references, none to a node still being built (a self-referencing
   alias), and the expanded document at most MAX_NODES nodes (the "billion laughs" bomb, whose nine
   levels of ten aliases expand to 10^9 nodes while the text is 1 kB);
@@ -11,7 +13,9 @@
   `0o17`-style octal, `0x` hex and `1_000` stay as YAML 1.2 reads them (ints only in plain decimal,
   0o, 0x); `yes`/`no`/`on`/`off` are strings, only true/false are booleans.
 Every failure is a `YamlError` (a ValueError) whose message names the source and, where known,
-the line.
+the line. The events come from libyaml where PyYAML has it (10-30x faster), else from PyYAML's
+pure-Python parser; composition (with the limits), resolution and construction are the same Python
+code either way.
 """
 from __future__ import annotations
 
@@ -23,7 +27,7 @@ import yaml
 MAX_BYTES = 4 * 2**20
 MAX_DEPTH = 64
 MAX_ALIASES = 1000
-MAX_NODES = 1_000_000
+MAX_NODES = 250_000  # hdt1b resolved: about 7 000; a campaign's long value lists: 1e5
 
 
 class YamlError(ValueError):
@@ -42,16 +46,15 @@ _BOOL_12 = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$")
 _NULL_12 = re.compile(r"^(?:~|null|Null|NULL|)$")
 
 
-class _Loader(yaml.SafeLoader):
-    """SafeLoader with YAML 1.2 core-schema scalars, duplicate-key refusal and bounded composition."""
+class _Bounded(yaml.composer.Composer):
+    """Bounded composition: depth, alias references, self-referencing aliases and the number of nodes
+    are checked as the nodes are composed (a 4 MiB flow list must not be built whole first)."""
 
-    yaml_implicit_resolvers: dict = {}
-
-    def __init__(self, stream: str, source: str):
-        super().__init__(stream)
+    def _init_bounds(self, source: str) -> None:
         self._source = source
         self._depth = 0
         self._aliases = 0
+        self._nodes = 0
         self._open: set[str] = set()  # anchors of nodes still being composed
 
     def compose_node(self, parent, index):  # type: ignore[override]
@@ -65,6 +68,9 @@ class _Loader(yaml.SafeLoader):
                                               "a node that contains it (a self-referencing alias)")
             return super().compose_node(parent, index)
         event = self.peek_event()
+        self._nodes += 1
+        if self._nodes > MAX_NODES:
+            raise YamlError(self._source, f"more than {MAX_NODES} nodes")
         self._depth += 1
         if self._depth > MAX_DEPTH:
             raise YamlError(self._source, f"line {event.start_mark.line + 1}: nested deeper than {MAX_DEPTH} levels")
@@ -77,6 +83,10 @@ class _Loader(yaml.SafeLoader):
             self._depth -= 1
             if anchor is not None:
                 self._open.discard(anchor)
+
+
+class _Constructor(yaml.constructor.SafeConstructor):
+    """PyYAML's safe constructor (no Python objects) refusing duplicate keys."""
 
     def construct_mapping(self, node, deep=False):  # type: ignore[override]
         if isinstance(node, yaml.MappingNode):
@@ -98,14 +108,49 @@ class _Loader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
-_Loader.add_implicit_resolver("tag:yaml.org,2002:bool", _BOOL_12, list("tTfF"))
-_Loader.add_implicit_resolver("tag:yaml.org,2002:int", _INT_12, list("-+0123456789"))
-_Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_12, list("-+0123456789."))
-_Loader.add_implicit_resolver("tag:yaml.org,2002:null", _NULL_12, ["~", "n", "N", ""])
-_Loader.add_implicit_resolver("tag:yaml.org,2002:merge", re.compile(r"^(?:<<)$"), ["<"])
+class _Resolver(yaml.resolver.BaseResolver):
+    """YAML 1.2 core-schema implicit tags (set up below)."""
+
+    yaml_implicit_resolvers: dict = {}
 
 
-def _construct_int(loader: _Loader, node) -> int:
+_Resolver.add_implicit_resolver("tag:yaml.org,2002:bool", _BOOL_12, list("tTfF"))
+_Resolver.add_implicit_resolver("tag:yaml.org,2002:int", _INT_12, list("-+0123456789"))
+_Resolver.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_12, list("-+0123456789."))
+_Resolver.add_implicit_resolver("tag:yaml.org,2002:null", _NULL_12, ["~", "n", "N", ""])
+_Resolver.add_implicit_resolver("tag:yaml.org,2002:merge", re.compile(r"^(?:<<)$"), ["<"])
+
+
+class _Loader(yaml.reader.Reader, yaml.scanner.Scanner, yaml.parser.Parser, _Bounded, _Constructor, _Resolver):
+    """The pure-Python loader (PyYAML without libyaml)."""
+
+    def __init__(self, stream: str, source: str):
+        yaml.reader.Reader.__init__(self, stream)
+        yaml.scanner.Scanner.__init__(self)
+        yaml.parser.Parser.__init__(self)
+        yaml.composer.Composer.__init__(self)
+        _Constructor.__init__(self)
+        _Resolver.__init__(self)
+        self._init_bounds(source)
+
+
+try:  # libyaml's event parser (10-30x faster); composition, limits and construction stay in Python
+    from yaml._yaml import CParser as _CParser
+
+    class _CLoader(_Bounded, _CParser, _Constructor, _Resolver):  # type: ignore[misc, valid-type]
+        def __init__(self, stream: str, source: str):
+            _CParser.__init__(self, stream)
+            yaml.composer.Composer.__init__(self)
+            _Constructor.__init__(self)
+            _Resolver.__init__(self)
+            self._init_bounds(source)
+
+        get_single_node = yaml.composer.Composer.get_single_node  # the Python composer, over C events
+except ImportError:  # pragma: no cover - PyYAML built without libyaml
+    _CLoader = None  # type: ignore[assignment, misc]
+
+
+def _construct_int(loader, node) -> int:
     text = loader.construct_scalar(node)
     if len(text) > 40:
         raise YamlError(loader._source, f"line {node.start_mark.line + 1}: integer with {len(text)} digits")
@@ -114,7 +159,7 @@ def _construct_int(loader: _Loader, node) -> int:
     return int(text)
 
 
-def _construct_float(loader: _Loader, node) -> float:
+def _construct_float(loader, node) -> float:
     text = str(loader.construct_scalar(node)).lower()
     if text in (".nan",):
         return float("nan")
@@ -123,8 +168,8 @@ def _construct_float(loader: _Loader, node) -> float:
     return float(text)
 
 
-_Loader.add_constructor("tag:yaml.org,2002:int", _construct_int)
-_Loader.add_constructor("tag:yaml.org,2002:float", _construct_float)
+_Constructor.add_constructor("tag:yaml.org,2002:int", _construct_int)
+_Constructor.add_constructor("tag:yaml.org,2002:float", _construct_float)
 
 
 def _count_nodes(node, memo: dict[int, int]) -> int:
@@ -156,7 +201,7 @@ def load_yaml(data: str | bytes, source: str = "") -> Any:
         raise YamlError(source, f"{len(data)} characters; a scenario file is at most {MAX_BYTES} bytes")
     if data.startswith("\ufeff"):
         data = data[1:]
-    loader = _Loader(data, source)
+    loader = (_CLoader or _Loader)(data, source)
     try:
         node = loader.get_single_node()
         if node is None:

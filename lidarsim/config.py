@@ -11,10 +11,11 @@ from typing import Annotated, Literal, Optional
 
 from pydantic import Field, model_validator
 
-from hdtsim.core.config import FieldError, StrictModel
+from hdtsim.core.config import FieldError, StrictModel, TestTime
 
-Pos = Annotated[float, Field(gt=0)]
-NonNeg = Annotated[float, Field(ge=0)]
+# Bounds (docs/limits.md): every count, size, rate and sigma has a lower and an upper bound.
+Urad = Annotated[float, Field(ge=0, le=1e4)]  # a mirror/encoder error (1 sigma): 10 mrad is no scanner
+Range = Annotated[float, Field(ge=0, le=1e5)]  # ranges: LIDARs reach metres to tens of km
 
 
 class ScanConfig(StrictModel):
@@ -24,20 +25,21 @@ class ScanConfig(StrictModel):
     fov_el_deg: Annotated[float, Field(gt=0, le=10.0)] = 5.0
     samples_per_line: Annotated[int, Field(ge=1, le=1000)] = 100
     lines_per_frame: Annotated[int, Field(ge=1, le=500)] = 50
-    prf_hz: Annotated[float, Field(gt=0, le=1e6)] = 8000.0  # pulsed LIDARs: Hz to MHz
+    prf_hz: Annotated[float, Field(gt=0.5, le=1e6)] = 8000.0  # pulsed LIDARs: Hz to MHz
     # the laser fires continuously at the PRF; a line lasts line_period_s (samples + mirror retrace),
     # a frame lines_per_frame line periods plus frame_retrace_s. Default 16 ms = 12.5 ms of samples +
     # 3.5 ms turnaround: 50 x 16 ms = 0.8 s a frame ("about one second"), 11 scans of the target in
     # hdt1b (the paper: "10 to 15"); docs/lidar.md
-    line_period_s: Pos = 0.016
-    frame_retrace_s: NonNeg = 0.0
+    line_period_s: Annotated[float, Field(gt=0, le=60)] = 0.016  # a mirror sweep: ms .. seconds
+    frame_retrace_s: Annotated[float, Field(ge=0, le=60)] = 0.0
     direction: Literal["unidirectional", "bidirectional"] = "unidirectional"
-    center_az_deg: float = 0.0  # raster centre in L (the mounting on the bench is the alignment's)
-    center_el_deg: float = 0.0
-    mirror_jitter_urad: NonNeg = 20.0  # actual mirror angle minus commanded (1 sigma, per axis)
-    encoder_noise_urad: NonNeg = 30.0  # encoder reading minus actual angle (1 sigma, per axis)
-    start_s: Optional[float] = None  # scan start (test time); None: the sled's measurement window
-    stop_s: Optional[float] = None
+    # raster centre in L (the mounting on the bench is the alignment's); within ±45 deg of the boresight
+    center_az_deg: Annotated[float, Field(ge=-45, le=45)] = 0.0
+    center_el_deg: Annotated[float, Field(ge=-45, le=45)] = 0.0
+    mirror_jitter_urad: Urad = 20.0  # actual mirror angle minus commanded (1 sigma, per axis)
+    encoder_noise_urad: Urad = 30.0  # encoder reading minus actual angle (1 sigma, per axis)
+    start_s: Optional[TestTime] = None  # scan start (test time); None: the sled's measurement window
+    stop_s: Optional[TestTime] = None
 
     @model_validator(mode="after")
     def _check(self) -> "ScanConfig":
@@ -57,7 +59,7 @@ class ScanConfig(StrictModel):
 class BeamConfig(StrictModel):
     """Gaussian beam: divergence is the FULL angle at 1/e^2 of the peak intensity."""
 
-    divergence_mrad: NonNeg = 2.0
+    divergence_mrad: Annotated[float, Field(ge=0, le=100)] = 2.0  # LIDAR beams: < 10 mrad; 0.1 rad is a floodlight
     n_subrays: Annotated[int, Field(ge=1, le=10000)] = 19  # 1, 7, 19, 37, 61, ... = 1 + 3 K (K + 1)
     # the sub-ray cells tile the beam out to truncation x the 1/e^2 half-angle; the profile's energy
     # beyond is not cast (1 - exp(-2 t^2): 86.5 % inside at t = 1, 98.9 % at 1.5)
@@ -77,18 +79,20 @@ class RadiometryConfig(StrictModel):
     """Lidar equation: P_r = P_t w rho cos(a) A_r eta T^2 / (pi R^2)."""
 
     peak_power_w: Annotated[float, Field(gt=0, le=1e9)] = 2000.0  # kW (LRI) .. MW (Q-switched)
-    receiver_aperture_diameter_m: Pos = 0.05
+    receiver_aperture_diameter_m: Annotated[float, Field(gt=0, le=10)] = 0.05
     system_efficiency: Annotated[float, Field(gt=0, le=1)] = 0.5
-    atmosphere_extinction_per_km: NonNeg = 0.0  # one-way; 0 switches the atmosphere off
+    # one-way; 0 switches the atmosphere off; dense fog (50 m visibility) is about 80 /km
+    atmosphere_extinction_per_km: Annotated[float, Field(ge=0, le=1000)] = 0.0
 
 
 class WaveformConfig(StrictModel):
     """Gaussian transmitted pulse sampled on a range-bin grid, threshold and peak finding."""
 
-    pulse_fwhm_ns: Pos = 5.0
-    bin_ns: Pos = 1.0  # a 1 GS/s digitiser
-    noise_power_w: NonNeg = 5.0e-9  # receiver noise, 1 sigma per bin
-    threshold_w: Pos = 5.0e-8
+    pulse_fwhm_ns: Annotated[float, Field(ge=0.2, le=1000)] = 5.0  # Q-switched: ns; fibre lasers: up to a us
+    # a 1 GS/s digitiser; 10 GS/s at most (each echo is sampled over its support: bins grow as 1/bin_ns)
+    bin_ns: Annotated[float, Field(ge=0.1, le=500)] = 1.0
+    noise_power_w: Annotated[float, Field(ge=0, le=1e3)] = 5.0e-9  # receiver noise, 1 sigma per bin
+    threshold_w: Annotated[float, Field(gt=0, le=1e6)] = 5.0e-8
     mode: Literal["all", "first", "strongest", "last"] = "all"
     # the timing discriminator that gives each detected echo its time (docs/lidar.md, "Echo timing"):
     # cfd = the rising edge's crossing of cfd_fraction x the echo's own peak (constant-fraction; the
@@ -99,9 +103,9 @@ class WaveformConfig(StrictModel):
     timing: Literal["cfd", "leading_edge", "peak"] = "cfd"
     cfd_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.5
     max_returns: Annotated[int, Field(ge=1, le=15)] = 4
-    range_noise_m: NonNeg = 0.02  # timing jitter of the range counter (1 sigma)
-    min_range_m: NonNeg = 1.0
-    max_range_m: Pos = 500.0
+    range_noise_m: Annotated[float, Field(ge=0, le=100)] = 0.02  # timing jitter of the range counter (1 sigma)
+    min_range_m: Range = 1.0
+    max_range_m: Annotated[float, Field(gt=0, le=1e5)] = 500.0
 
     @model_validator(mode="after")
     def _check(self) -> "WaveformConfig":
@@ -117,7 +121,7 @@ class LidarConfig(StrictModel):
     """The Optech LRI scanning LIDAR."""
 
     enabled: bool = True
-    wavelength_nm: Pos = 1064.0
+    wavelength_nm: Annotated[float, Field(ge=200, le=20000)] = 1064.0  # UV (266 nm) .. CO2 (10.6 um)
     scan: ScanConfig = ScanConfig()
     beam: BeamConfig = BeamConfig()
     radiometry: RadiometryConfig = RadiometryConfig()

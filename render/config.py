@@ -13,8 +13,9 @@ from pydantic import Field, model_validator
 from hdtsim.core.config import FieldError, StrictModel
 from hdtsim.core.lens import radial_slope
 
-Pos = Annotated[float, Field(gt=0)]
-NonNeg = Annotated[float, Field(ge=0)]
+# Bounds (docs/limits.md): every count, size, rate and sigma has a lower and an upper bound.
+Pixel = Annotated[float, Field(ge=0, le=8191)]  # a pixel coordinate inside the largest image
+Radiance = Annotated[float, Field(gt=0, le=1e8)]  # W/m2/sr: the Sun's disc is about 2e7
 
 
 class CameraConfig(StrictModel):
@@ -27,15 +28,18 @@ class CameraConfig(StrictModel):
     height_px: Annotated[int, Field(ge=16, le=8192)] = 480
     hfov_deg: Annotated[float, Field(gt=0.5, lt=120)] = 12.0
     aspect_ratio: Annotated[float, Field(gt=0.5, lt=2.0)] = 1.0  # fy / fx (non-square pixels)
-    cx_px: Optional[float] = None
-    cy_px: Optional[float] = None
-    skew: float = 0.0  # fx * tan(pixel axis skew); OpenCV's projectPoints assumes 0
-    k1: float = -0.35
-    k2: float = 0.0
-    p1: float = 2.0e-4
-    p2: float = -1.0e-4
-    k3: float = 0.0
-    pixel_pitch_m: Pos = 6.0e-6
+    cx_px: Optional[Pixel] = None
+    cy_px: Optional[Pixel] = None
+    skew: Annotated[float, Field(ge=-1e4, le=1e4)] = 0.0  # fx * tan(pixel axis skew); OpenCV's projectPoints assumes 0
+    # OpenCV's radial and tangential coefficients within a real lens's range (normalised image radius r
+    # <= tan 60 deg here: beyond these the polynomial dominates the image long before its corner; the
+    # fold-over check below is the finer test)
+    k1: Annotated[float, Field(ge=-2, le=2)] = -0.35
+    k2: Annotated[float, Field(ge=-20, le=20)] = 0.0
+    p1: Annotated[float, Field(ge=-0.1, le=0.1)] = 2.0e-4
+    p2: Annotated[float, Field(ge=-0.1, le=0.1)] = -1.0e-4
+    k3: Annotated[float, Field(ge=-200, le=200)] = 0.0
+    pixel_pitch_m: Annotated[float, Field(ge=5e-7, le=1e-4)] = 6.0e-6  # 0.5 um (phones) .. 100 um (bolometers)
     f_number: Annotated[float, Field(ge=0.7, le=64)] = 2.8
 
     @model_validator(mode="after")
@@ -66,10 +70,11 @@ class ExposureConfig(StrictModel):
     quantum_efficiency: Annotated[float, Field(gt=0, le=1)] = 0.5
     lens_transmission: Annotated[float, Field(gt=0, le=1)] = 0.9
     wavelength_m: Annotated[float, Field(gt=3e-7, lt=1.2e-6)] = 5.5e-7
-    full_well_e: Pos = 20000.0
-    gain_dn_per_e: Pos = 0.0135  # the full well reads above 255: saturated pixels clip at 255 dN
-    read_noise_e: NonNeg = 15.0
-    dark_current_e_per_s: NonNeg = 200.0
+    full_well_e: Annotated[float, Field(ge=100, le=1e7)] = 20000.0
+    # the full well reads above 255: saturated pixels clip at 255 dN
+    gain_dn_per_e: Annotated[float, Field(ge=1e-6, le=1e3)] = 0.0135
+    read_noise_e: Annotated[float, Field(ge=0, le=1e4)] = 15.0
+    dark_current_e_per_s: Annotated[float, Field(ge=0, le=1e7)] = 200.0
     black_level_dn: Annotated[float, Field(ge=0, le=64)] = 4.0
 
 
@@ -94,10 +99,12 @@ class LedConfig(StrictModel):
     """The timing LED in front of the lens (camera frame C, OpenCV axes). Focused at infinity, the
     camera sees it as a defocus disk of diameter D f / z (D = f / N, the aperture)."""
 
-    position_cam_m: tuple[float, float, float] = (-0.024, 0.015, 0.3)
-    radius_m: Pos = 0.0025
-    radiance_w_per_m2_sr: Pos = 1.0e4
-    duration_s: Pos = 0.1  # how long it stays lit after activation
+    # an LED on the camera's hood: within a metre across and 10 m in front
+    position_cam_m: tuple[Annotated[float, Field(ge=-1, le=1)], Annotated[float, Field(ge=-1, le=1)],
+                          Annotated[float, Field(ge=-10, le=10)]] = (-0.024, 0.015, 0.3)
+    radius_m: Annotated[float, Field(ge=1e-4, le=0.1)] = 0.0025
+    radiance_w_per_m2_sr: Radiance = 1.0e4
+    duration_s: Annotated[float, Field(ge=1e-4, le=1e3)] = 0.1  # how long it stays lit after activation
 
     @model_validator(mode="after")
     def _check(self) -> "LedConfig":
@@ -113,7 +120,8 @@ class SequenceConfig(StrictModel):
     fps_hz: Annotated[float, Field(gt=0, le=1000)] = 30.0
     frames_before_led: Annotated[int, Field(ge=0, le=1000)] = 5
     max_frames: Annotated[int, Field(ge=1, le=100000)] = 2000
-    stop_after_wall_m: float = 0.0  # stop when the camera is this far past the wall face (+z)
+    # stop when the camera is this far past the wall face (+z)
+    stop_after_wall_m: Annotated[float, Field(ge=-1e4, le=1e4)] = 0.0
 
 
 class SamplingConfig(StrictModel):
@@ -126,11 +134,15 @@ class SamplingConfig(StrictModel):
     samples_axis_max: Annotated[int, Field(ge=1, le=64)] = 32  # most n for small lights (sub-pixel disks)
     samples_axis_large: Annotated[int, Field(ge=1, le=32)] = 4  # most n for resolved (binned) lights
     samples_axis_min_large: Annotated[int, Field(ge=1, le=32)] = 2  # least n for resolved lights
-    samples_across_disk: Pos = 48.0  # n = ceil(samples_across_disk / disk diameter in px), then bounded
-    large_radius_px: Pos = 3.0  # lights whose disk is wider than this are binned per pixel
+    # n = ceil(samples_across_disk / disk diameter in px), then bounded
+    samples_across_disk: Annotated[float, Field(ge=1, le=1000)] = 48.0
+    # lights whose disk is wider than this are binned per pixel
+    large_radius_px: Annotated[float, Field(ge=0.5, le=1000)] = 3.0
     window_margin_px: Annotated[float, Field(ge=0.25, le=50)] = 2.0  # beyond a resolved light's radius bound
-    window_margin_small_px: Annotated[float, Field(ge=0.1, le=50)] = 0.25  # beyond a small light's radius bound (an upper bound already)
-    max_blur_step_px: Pos = 0.5  # sub-frames so that no light moves more than this between them
+    # beyond a small light's radius bound (an upper bound already)
+    window_margin_small_px: Annotated[float, Field(ge=0.1, le=50)] = 0.25
+    # sub-frames so that no light moves more than this between them
+    max_blur_step_px: Annotated[float, Field(ge=0.01, le=100)] = 0.5
     max_subframes: Annotated[int, Field(ge=1, le=256)] = 16
     batch_frames: Annotated[int, Field(ge=1, le=256)] = 8  # exposures cast together in one wavefront
 
@@ -141,17 +153,18 @@ class CalibrationConfig(StrictModel):
     n_views: Annotated[int, Field(ge=0, le=100)] = 16
     squares_x: Annotated[int, Field(ge=3, le=40)] = 12
     squares_y: Annotated[int, Field(ge=3, le=40)] = 9
-    square_m: Pos = 0.1
-    distance_m: NonNeg = 0.0  # 0: the distance at which the board fills about 80 % of the width
+    square_m: Annotated[float, Field(ge=0.001, le=10)] = 0.1
+    # 0: the distance at which the board fills about 80 % of the width
+    distance_m: Annotated[float, Field(ge=0, le=1000)] = 0.0
     max_tilt_deg: Annotated[float, Field(ge=0, le=60)] = 40.0
     samples_axis: Annotated[int, Field(ge=1, le=16)] = 2  # n x n rays per pixel
-    white_radiance_w_per_m2_sr: Pos = 3.5
-    black_radiance_w_per_m2_sr: NonNeg = 0.2
+    white_radiance_w_per_m2_sr: Radiance = 3.5
+    black_radiance_w_per_m2_sr: Annotated[float, Field(ge=0, le=1e8)] = 0.2
     # the fixture's pose in the bench frame, surveyed per view (the paper's multiple-theodolite
     # system): one-sigma per axis of the position and of the orientation (a small rotation in the
     # board frame) written to sensors/digicam/calibration/views.json
-    survey_position_sigma_mm: NonNeg = 0.5
-    survey_orientation_sigma_mrad: NonNeg = 0.05
+    survey_position_sigma_mm: Annotated[float, Field(ge=0, le=1000)] = 0.5
+    survey_orientation_sigma_mrad: Annotated[float, Field(ge=0, le=100)] = 0.05
 
 
 class DigicamConfig(StrictModel):

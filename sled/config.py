@@ -13,11 +13,14 @@ from typing import Annotated, Optional
 
 from pydantic import Field, model_validator
 
-from hdtsim.core.config import FieldError, StrictModel
+from hdtsim.core.config import (MRF_EXTENT_M, BenchPoint, FieldError, MrfCoord, Name, StrictModel, TestTime)
 
-Pos = Annotated[float, Field(gt=0)]
-NonNeg = Annotated[float, Field(ge=0)]
-Vec3 = tuple[float, float, float]
+# Bounds (docs/limits.md): every count, size, rate and sigma has a lower and an upper bound.
+Vec3 = BenchPoint  # a point on the optical bench (bench frame, within ±10 m: the sled is a few metres long)
+SigmaMm = Annotated[float, Field(ge=0, le=1000)]  # a survey/alignment error (1 sigma): mm; 1 m is no survey
+SigmaMrad = Annotated[float, Field(ge=0, le=100)]  # an orientation error (1 sigma): 0.1 rad is no theodolite
+Rate = Annotated[float, Field(ge=1, le=10000)]  # a sample rate: 1 Hz .. 10 kHz (the LN-200 runs at 400 Hz)
+Ppm = Annotated[float, Field(ge=0, le=1e5)]  # a scale-factor error: 10 % at most
 
 
 # ----------------------------------------------------------------------------------------- sled
@@ -27,10 +30,10 @@ class VibrationMode(StrictModel):
     `axis` is the bench axis: 0 = x, 1 = y, 2 = z. The RMS applies at the reference speed and
     scales linearly with the sled speed (the rail excitation grows with speed; at rest: none)."""
 
-    frequency_hz: Annotated[float, Field(gt=0, le=150)]
-    damping_ratio: Annotated[float, Field(gt=0, lt=1)] = 0.05
+    frequency_hz: Annotated[float, Field(ge=0.1, le=150)]  # slower than 0.1 Hz is not vibration in a minute-long run
+    damping_ratio: Annotated[float, Field(ge=0.001, lt=1)] = 0.05
     axis: Annotated[int, Field(ge=0, le=2)]
-    rms: NonNeg  # mrad for rotation modes, mm for translation modes
+    rms: Annotated[float, Field(ge=0, le=100)]  # mrad for rotation modes, mm for translation modes
 
 
 def _default_rotation_modes() -> list[VibrationMode]:
@@ -61,18 +64,21 @@ class ProfileConfig(StrictModel):
     reached; the brake starts when the bench passes `brake_start_after_target_m` beyond the wall
     face and lasts exactly until the sled is at rest."""
 
-    start_z_m: float = 2.0
+    start_z_m: MrfCoord = 2.0
     pre_release_s: Annotated[float, Field(ge=0, le=600)] = 2.0  # static record before release (t < 0)
     post_rest_s: Annotated[float, Field(ge=0, le=600)] = 2.0  # static record after the sled comes to rest
-    peak_speed_m_s: Annotated[float, Field(gt=0, le=300)] = 60.0
+    # rocket sleds: 1 m/s .. Mach 0.9; hypersonic runs are another test
+    peak_speed_m_s: Annotated[float, Field(ge=1, le=300)] = 60.0
     # a rocket sled burns at 1-30 g; below 0.5 m/s2 the burn would outlast any track (and the record)
     burn_accel_m_s2: Annotated[float, Field(ge=0.5, le=300)] = 15.0
-    coast_decel_m_s2: NonNeg = 0.15  # aerodynamic drag and slipper friction, averaged
-    brake_decel_m_s2: Annotated[float, Field(gt=0, le=300)] = 9.0
-    brake_start_after_target_m: float = 60.0
-    edge_s: Annotated[float, Field(gt=0, le=5)] = 0.3
-    window_before_target_m: Pos = 500.0  # the measurement window opens this far before the wall
-    window_after_target_m: NonNeg = 20.0  # and closes this far past it
+    coast_decel_m_s2: Annotated[float, Field(ge=0, le=50)] = 0.15  # aerodynamic drag and slipper friction, averaged
+    # a water brake: 0.5 m/s2 (it would outrun any track) .. 30 g
+    brake_decel_m_s2: Annotated[float, Field(ge=0.5, le=300)] = 9.0
+    brake_start_after_target_m: Annotated[float, Field(ge=-MRF_EXTENT_M, le=MRF_EXTENT_M)] = 60.0
+    edge_s: Annotated[float, Field(ge=0.01, le=5)] = 0.3  # thrust and brake rise over tens of ms at least
+    # the measurement window opens this far before the wall
+    window_before_target_m: Annotated[float, Field(gt=0, le=MRF_EXTENT_M)] = 500.0
+    window_after_target_m: Annotated[float, Field(ge=0, le=MRF_EXTENT_M)] = 20.0  # and closes this far past it
 
     @model_validator(mode="after")
     def _check(self) -> "ProfileConfig":
@@ -88,10 +94,11 @@ class TrackDeviationConfig(StrictModel):
     """Small lateral (x) and vertical (y) deviations of the rails from the surveyed piecewise-linear
     curve: a seeded smooth random profile along the track (band-limited between the wavelengths)."""
 
-    lateral_rms_mm: NonNeg = 1.5
-    vertical_rms_mm: NonNeg = 1.0
-    min_wavelength_m: Pos = 20.0
-    max_wavelength_m: Pos = 200.0
+    lateral_rms_mm: Annotated[float, Field(ge=0, le=1000)] = 1.5  # a rail a metre off its survey is no track
+    vertical_rms_mm: Annotated[float, Field(ge=0, le=1000)] = 1.0
+    # the profile is sampled every min_wavelength_m / 8 over the track plus 2 max_wavelength_m
+    min_wavelength_m: Annotated[float, Field(ge=1, le=10000)] = 20.0
+    max_wavelength_m: Annotated[float, Field(ge=1, le=10000)] = 200.0
 
     @model_validator(mode="after")
     def _check(self) -> "TrackDeviationConfig":
@@ -104,12 +111,13 @@ class AttitudeConfig(StrictModel):
     """Quasi-static bench attitude under the along-track acceleration (thrust squats the nose up,
     braking dips it) plus the vibration that the passive isolation lets through."""
 
-    pitch_per_accel_mrad_per_m_s2: float = 0.12  # nose-up per m/s^2 of forward acceleration
-    yaw_per_accel_mrad_per_m_s2: float = 0.02
-    vibration_reference_speed_m_s: Pos = 60.0
-    rotation_modes: list[VibrationMode] = Field(default_factory=_default_rotation_modes)
-    translation_modes: list[VibrationMode] = Field(default_factory=_default_translation_modes)
-    vibration_cutoff_hz: Annotated[float, Field(gt=0, le=200)] = 60.0
+    # nose-up per m/s^2 of forward acceleration; ±5 mrad per m/s2 is 1.5 rad at 30 g: more is no bench
+    pitch_per_accel_mrad_per_m_s2: Annotated[float, Field(ge=-5, le=5)] = 0.12
+    yaw_per_accel_mrad_per_m_s2: Annotated[float, Field(ge=-5, le=5)] = 0.02
+    vibration_reference_speed_m_s: Annotated[float, Field(ge=1, le=300)] = 60.0
+    rotation_modes: list[VibrationMode] = Field(default_factory=_default_rotation_modes, max_length=50)
+    translation_modes: list[VibrationMode] = Field(default_factory=_default_translation_modes, max_length=50)
+    vibration_cutoff_hz: Annotated[float, Field(ge=0.1, le=200)] = 60.0
 
 
 class MountConfig(StrictModel):
@@ -124,9 +132,10 @@ class MountConfig(StrictModel):
 class AccelMountConfig(StrictModel):
     """One single-axis Q-flex accelerometer: position and sensitive axis (bench frame)."""
 
-    id: str
+    id: Name
     position_m: Vec3
-    axis: Vec3
+    axis: tuple[Annotated[float, Field(ge=-1e3, le=1e3)], Annotated[float, Field(ge=-1e3, le=1e3)],
+                Annotated[float, Field(ge=-1e3, le=1e3)]]  # any non-zero length: it is normalised
 
     @model_validator(mode="after")
     def _check(self) -> "AccelMountConfig":
@@ -155,12 +164,12 @@ class BenchConfig(StrictModel):
     and the default 1.3 m the origin is 1.45 m above the ground and the LIDAR (0.15 m above the
     origin) at 1.6 m."""
 
-    height_above_rail_m: Pos = 1.3
+    height_above_rail_m: Annotated[float, Field(gt=0, le=10)] = 1.3
     lidar: MountConfig = MountConfig(position_m=(0.0, 0.15, 0.40), yaw_deg=-5.0)
     digicam: MountConfig = MountConfig(position_m=(0.25, 0.15, 0.40), yaw_deg=-5.0)
     imu: MountConfig = MountConfig(position_m=(0.0, -0.10, 0.10))
     retro_position_m: Vec3 = (0.0, -0.20, 1.10)  # the prisms on the front of the sled
-    accelerometers: list[AccelMountConfig] = Field(default_factory=_default_accels)
+    accelerometers: list[AccelMountConfig] = Field(default_factory=_default_accels, max_length=100)
 
     @model_validator(mode="after")
     def _check(self) -> "BenchConfig":
@@ -177,9 +186,9 @@ class AlignmentErrorConfig(StrictModel):
     """Errors of the bench survey (total station, positions) and the multiple-theodolite system
     (orientations): one-sigma, per axis."""
 
-    position_sigma_mm: NonNeg = 1.0
-    orientation_sigma_mrad: NonNeg = 0.1
-    retro_position_sigma_mm: NonNeg = 2.0
+    position_sigma_mm: SigmaMm = 1.0
+    orientation_sigma_mrad: SigmaMrad = 0.1
+    retro_position_sigma_mm: SigmaMm = 2.0
 
 
 class SledSurveyConfig(StrictModel):
@@ -188,12 +197,12 @@ class SledSurveyConfig(StrictModel):
     markers near the sled. One-sigma errors per axis; `time_s` the test time of the survey (None:
     the start of the record, the sled at rest)."""
 
-    retro_position_sigma_mm: NonNeg = 2.0
-    bench_position_sigma_mm: NonNeg = 2.0
-    bench_orientation_sigma_mrad: NonNeg = 0.1
-    marker_position_sigma_mm: NonNeg = 2.0
+    retro_position_sigma_mm: SigmaMm = 2.0
+    bench_position_sigma_mm: SigmaMm = 2.0
+    bench_orientation_sigma_mrad: SigmaMrad = 0.1
+    marker_position_sigma_mm: SigmaMm = 2.0
     n_track_markers: Annotated[int, Field(ge=0, le=50)] = 4
-    time_s: Optional[float] = None
+    time_s: Optional[TestTime] = None
 
     @model_validator(mode="after")
     def _check(self) -> "SledSurveyConfig":
@@ -210,7 +219,8 @@ class SiteConfig(StrictModel):
     longitude_deg: Annotated[float, Field(ge=-180, le=180)] = -117.69
     height_m: Annotated[float, Field(ge=-500, le=9000)] = 680.0
     track_azimuth_deg: Annotated[float, Field(ge=-360, le=360)] = 0.0
-    release_utc: str = "2001-11-15T18:00:00Z"  # the release time, for the MRF -> GCI transform
+    # the release time, for the MRF -> GCI transform
+    release_utc: Annotated[str, Field(max_length=64)] = "2001-11-15T18:00:00Z"
 
     @model_validator(mode="after")
     def _check(self) -> "SiteConfig":
@@ -234,7 +244,7 @@ class SledConfig(StrictModel):
     survey: SledSurveyConfig = SledSurveyConfig()
     site: SiteConfig = SiteConfig()
     knot_rate_hz: Annotated[float, Field(ge=100, le=10000)] = 800.0  # spline knots of the exact trajectory
-    truth_rate_hz: Annotated[float, Field(gt=0, le=10000)] = 1000.0  # truth/trajectory.parquet
+    truth_rate_hz: Rate = 1000.0  # truth/trajectory.parquet
 
 
 # ---------------------------------------------------------------------------------- instruments
@@ -243,12 +253,13 @@ class GyroErrorConfig(StrictModel):
     tactical grade (bias repeatability 1-10 deg/h, random walk 0.04-0.1 deg/sqrt(h), scale-factor
     stability 100-500 ppm); see docs/sled.md."""
 
-    turn_on_bias_deg_per_h: NonNeg = 1.0
-    bias_instability_deg_per_h: NonNeg = 0.35
-    angle_random_walk_deg_per_sqrt_h: NonNeg = 0.07
-    scale_factor_ppm: NonNeg = 100.0
-    misalignment_mrad: NonNeg = 0.1
-    quantisation_rad: NonNeg = 2.0 ** -19  # delta-angle LSB
+    # bounds: a consumer MEMS gyro drifts ~1000 deg/h; 1e4 deg/h (a revolution in 2 min) is no gyro
+    turn_on_bias_deg_per_h: Annotated[float, Field(ge=0, le=1e4)] = 1.0
+    bias_instability_deg_per_h: Annotated[float, Field(ge=0, le=1e4)] = 0.35
+    angle_random_walk_deg_per_sqrt_h: Annotated[float, Field(ge=0, le=100)] = 0.07
+    scale_factor_ppm: Ppm = 100.0
+    misalignment_mrad: SigmaMrad = 0.1
+    quantisation_rad: Annotated[float, Field(ge=0, le=0.01)] = 2.0 ** -19  # delta-angle LSB
 
 
 class AccelErrorConfig(StrictModel):
@@ -256,22 +267,25 @@ class AccelErrorConfig(StrictModel):
     (bias repeatability 200 ug-1 mg, 300 ug typical; scale factor 300-5000 ppm; random walk
     50 ug/sqrt(Hz))."""
 
-    turn_on_bias_ug: NonNeg = 300.0
-    bias_instability_ug: NonNeg = 50.0
-    velocity_random_walk_ug_per_sqrt_hz: NonNeg = 50.0
-    scale_factor_ppm: NonNeg = 300.0
-    misalignment_mrad: NonNeg = 0.1
-    quantisation_m_s: NonNeg = 2.0 ** -14 * 0.3048  # delta-velocity LSB (2^-14 ft/s)
+    # bounds: 0.1 g of bias (1e5 ug) is beyond any navigation accelerometer
+    turn_on_bias_ug: Annotated[float, Field(ge=0, le=1e5)] = 300.0
+    bias_instability_ug: Annotated[float, Field(ge=0, le=1e5)] = 50.0
+    velocity_random_walk_ug_per_sqrt_hz: Annotated[float, Field(ge=0, le=1e5)] = 50.0
+    scale_factor_ppm: Ppm = 300.0
+    misalignment_mrad: SigmaMrad = 0.1
+    quantisation_m_s: Annotated[float, Field(ge=0, le=1)] = 2.0 ** -14 * 0.3048  # delta-velocity LSB (2^-14 ft/s)
 
 
 class ImuConfig(StrictModel):
-    rate_hz: Annotated[float, Field(gt=0, le=10000)] = 400.0
+    rate_hz: Rate = 400.0
     errors_on: bool = True
     gyro: GyroErrorConfig = GyroErrorConfig()
     accel: AccelErrorConfig = AccelErrorConfig()
     # The flicker (bias-instability) process is a sum of Gauss-Markov processes with correlation
     # times spread log-evenly over this band; its Allan deviation is flat at 0.664 B inside it.
-    flicker_band_s: tuple[Pos, Pos] = (5.0, 2000.0)
+    # 3 processes a decade: 0.01 s .. 1e6 s is 25 at most
+    flicker_band_s: tuple[Annotated[float, Field(ge=0.01, le=1e6)],
+                          Annotated[float, Field(ge=0.01, le=1e6)]] = (5.0, 2000.0)
     quadrature_nodes: Annotated[int, Field(ge=2, le=16)] = 4  # Gauss-Legendre nodes per knot interval
 
     @model_validator(mode="after")
@@ -284,30 +298,32 @@ class ImuConfig(StrictModel):
 class LdmConfig(StrictModel):
     """The Riegl laser distance meter behind the target: range to the sled retro-reflector."""
 
-    rate_hz: Annotated[float, Field(gt=0, le=10000)] = 100.0
-    noise_sigma_m: NonNeg = 0.025
-    max_range_m: Pos = 700.0
-    min_range_m: NonNeg = 1.0
+    rate_hz: Rate = 100.0
+    noise_sigma_m: Annotated[float, Field(ge=0, le=10)] = 0.025
+    max_range_m: Annotated[float, Field(gt=0, le=1e5)] = 700.0  # laser rangefinders: metres .. tens of km
+    min_range_m: Annotated[float, Field(ge=0, le=1e5)] = 1.0
     noise_on: bool = True
 
 
 class QflexConfig(StrictModel):
     """Honeywell QA-2000 Q-flex accelerometers on the bench (sampled by the field computer)."""
 
-    rate_hz: Annotated[float, Field(gt=0, le=20000)] = 1000.0
-    noise_ug_per_sqrt_hz: NonNeg = 10.0
-    bias_ug: NonNeg = 40.0
-    scale_factor_ppm: NonNeg = 150.0
+    rate_hz: Annotated[float, Field(ge=1, le=20000)] = 1000.0
+    noise_ug_per_sqrt_hz: Annotated[float, Field(ge=0, le=1e5)] = 10.0
+    bias_ug: Annotated[float, Field(ge=0, le=1e6)] = 40.0  # 1 g of bias at most
+    scale_factor_ppm: Ppm = 150.0
     errors_on: bool = True
 
 
 class TimingConfig(StrictModel):
     """GPS time tags and the LED that marks a known time in the digicam record."""
 
-    release_gps_s: NonNeg = 3.0e5  # GPS seconds of week at sled release (t = 0)
-    gps_week: Annotated[int, Field(ge=0)] = 1140
-    led_time_s: Optional[float] = None  # test time of LED activation; default: 1 s before the window opens
-    time_tag_sigma_s: NonNeg = 0.0  # jitter of the time tags (the paper: synchronised to < 1 us)
+    release_gps_s: Annotated[float, Field(ge=0, lt=604800)] = 3.0e5  # GPS seconds of week at sled release (t = 0)
+    gps_week: Annotated[int, Field(ge=0, le=10000)] = 1140  # full week number (week 10000 is in 2171)
+    led_time_s: Optional[TestTime] = None  # test time of LED activation; default: 1 s before the window opens
+    # jitter of the time tags (the paper: synchronised to < 1 us); at most 1 ms, and a tenth of the shortest
+    # sample period (checked below): a larger jitter reorders the tags of consecutive samples
+    time_tag_sigma_s: Annotated[float, Field(ge=0, le=1e-3)] = 0.0
 
 
 class InstrumentsConfig(StrictModel):
@@ -322,4 +338,8 @@ class InstrumentsConfig(StrictModel):
     def _check(self) -> "InstrumentsConfig":
         if self.ldm.min_range_m >= self.ldm.max_range_m:
             raise FieldError("ldm.min_range_m", "must be smaller than ldm.max_range_m")
+        period = 1.0 / max(self.imu.rate_hz, self.ldm.rate_hz, self.qflex.rate_hz)
+        if self.timing.time_tag_sigma_s > period / 10.0:
+            raise FieldError("timing.time_tag_sigma_s", f"{self.timing.time_tag_sigma_s} s of jitter would reorder the "
+                             f"tags of samples {period:.3g} s apart; at most a tenth of the shortest sample period")
         return self
