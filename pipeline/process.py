@@ -348,7 +348,12 @@ def _points_maps_sites(job: _Job, rec: Recordings) -> None:
         return
     with job.timer("read_lidar"):
         lidar = job.read("sensors/lidar.parquet", lambda: pio.read_lidar(job.run))
-    frame, extent = chain.map_frame(rec.survey, rec.sled_survey, cfg.hazards)
+    try:
+        frame, extent = chain.map_frame(rec.survey, rec.sled_survey, cfg.hazards)
+    except ValueError as exc:  # e.g. a target without boards: no surveyed plane to map on
+        for name in cfg.motion_correct:
+            res.skipped[f"points_{name}"] = f"no map frame: {exc} (sensors/survey.csv, pipeline.hazards.plane_kinds)"
+        return
     res.summary["map"] = chain.map_summary(frame, extent, len(lidar["t"]))
     for name in cfg.motion_correct:
         if name == "exact":

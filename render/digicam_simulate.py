@@ -202,7 +202,7 @@ def simulate_digicam(run: RunDir, dcfg, target_truth, model: SceneModel, poses: 
     return DigicamResult(F, led_frame, truth, secs, {
         "subframes_max": int(nsub.max(initial=0)),
         "subframes_mean_visible_light": float(nsub[vis].mean()) if vis.any() else 0.0,
-        "subframes_frames_max_mean": float(nsub.max(axis=1).mean()) if F else 0.0})
+        "subframes_frames_max_mean": float(nsub.max(axis=1, initial=0).mean()) if F else 0.0})
 
 
 def _write_calibration_truth(run: RunDir, views, T_bench_cam=None) -> None:
