@@ -48,8 +48,8 @@ B_PER_CAL_RAY = 80  # digicam calibration: one wavefront of W x H x n^2 rays (Dr
 MAX_WAVEFRONT = 2**31  # Dr.Jit indexes a wavefront with 32-bit integers
 TRIANGLES_PER_MONUMENT = 64  # a 2 mm disc: two caps and a band
 # the report's figures are drawn in forked workers, one per CPU (validation/html.py): each one's private
-# pages (matplotlib, the figure's arrays) come on top of the parent (full small runs: +0.2-0.4 GiB with 2)
-B_PER_FIGURE_WORKER = 200 * 2**20
+# pages (matplotlib, the figure's arrays) come on top of the parent (full small runs: +0.2-0.5 GiB with 2)
+B_PER_FIGURE_WORKER = 300 * 2**20
 FIXED_B = 700 * 2**20  # interpreter, numpy, scipy, Mitsuba, CadQuery (`hdtsim simulate` on small: 0.73 GiB)
 
 
