@@ -208,8 +208,7 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
 
         # ---------------------------------------------------------------- echoes -> recorded returns
         valid = np.arange(cap_e_b)[None, :] < n_echo[:, None]
-        ech = Echoes(row=np.nonzero(valid)[0], range_m=e_rng[valid], amplitude_w=e_amp[valid],
-                     seg=np.zeros(int(valid.sum()), np.int64))
+        ech = Echoes(row=np.nonzero(valid)[0], range_m=e_rng[valid], amplitude_w=e_amp[valid])
         ret = select_returns(ech, wcfg)
         rows = ret.row
         r_meas = ech.range_m[ret.echo] + _range_noise(cfg, pb.frame[rows], fb, seed)

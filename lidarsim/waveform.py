@@ -175,7 +175,6 @@ class Echoes:
     row: np.ndarray  # (E,) pulse row in the batch, sorted by row then range
     range_m: np.ndarray  # (E,)
     amplitude_w: np.ndarray  # (E,) interpolated peak of the waveform
-    seg: np.ndarray  # (E,) segment
 
 
 @dataclass(frozen=True)

@@ -152,8 +152,7 @@ def run_chain(scene, t, shape, beam, wcfg, noise: bool = False, cap_e: int = 8, 
                       detection_params(wcfg, receiver), cap_e, cap_wf)
     assert res.n_echo.max(initial=0) <= cap_e
     valid = np.arange(cap_e)[None, :] < res.n_echo[:, None]
-    ech = Echoes(row=np.nonzero(valid)[0], range_m=res.echo_range[valid], amplitude_w=res.echo_amplitude[valid],
-                 seg=np.zeros(int(valid.sum()), np.int64))
+    ech = Echoes(row=np.nonzero(valid)[0], range_m=res.echo_range[valid], amplitude_w=res.echo_amplitude[valid])
     return res, ech, select_returns(ech, wcfg)
 
 
