@@ -90,15 +90,22 @@ def extract_centroids(image: np.ndarray, cfg: CentroidConfig = CentroidConfig())
     return Centroids(xy, area[keep].astype(int), bbox, int(n - 1), mom)
 
 
+def _component_pixels(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(label, row, col) of every non-background pixel of a label image, in raster (row-major) order."""
+    rows, cols = np.nonzero(labels)
+    return labels[rows, cols], rows, cols
+
+
 def component_moments(labels: np.ndarray, n: int, ids: np.ndarray) -> np.ndarray:
     """(len(ids), 3) central second moments (mu20, mu02, mu11, px^2) of the pixels of components `ids`
-    of a label image (translation-invariant: the label box's own coordinates serve)."""
-    lab = labels.ravel()
-    rows, cols = np.indices(labels.shape)
-    x, y = cols.ravel().astype(float), rows.ravel().astype(float)
+    of a label image (translation-invariant: the label box's own coordinates serve).
+    One np.bincount pass per sum over the frame's component pixels only (a night frame is mostly
+    background): each component's pixels are summed in the same raster order as over the whole label
+    image, so the sums are bit-identical to that (background pixels only ever added to label 0)."""
+    lab, rows, cols = _component_pixels(labels)
+    x, y = cols.astype(float), rows.astype(float)
     cnt = np.bincount(lab, minlength=n)[ids].astype(float)
-    sx, sy = (np.bincount(lab, v, minlength=n)[ids] for v in (x, y))
-    sxx, syy, sxy = (np.bincount(lab, v, minlength=n)[ids] for v in (x * x, y * y, x * y))
+    sx, sy, sxx, syy, sxy = (np.bincount(lab, v, minlength=n)[ids] for v in (x, y, x * x, y * y, x * y))
     mx, my = sx / cnt, sy / cnt
     return np.column_stack([sxx / cnt - mx * mx + 1.0 / 12, syy / cnt - my * my + 1.0 / 12, sxy / cnt - mx * my])
 
@@ -113,11 +120,10 @@ def major_moment(moments_px2: np.ndarray) -> np.ndarray:
 def _intensity_centroids(img: np.ndarray, labels: np.ndarray, n: int, ids: np.ndarray, r0: int, c0: int) -> np.ndarray:
     """Intensity-weighted centroids (image coordinates) of components `ids` of a box's labels (the box
     at (r0, c0) of the image): per component, the same sums in the same (raster) order as over the
-    whole image, so the result is the whole image's."""
-    lab = labels.ravel()
-    wts = img.ravel().astype(float) * (lab > 0)
-    rows, cols = np.indices(img.shape)
+    whole image, so the result is the whole image's (summed over the component pixels only)."""
+    lab, rows, cols = _component_pixels(labels)
+    wts = img[rows, cols].astype(float)
     sw = np.bincount(lab, wts, minlength=n)
-    sx = np.bincount(lab, wts * (cols.ravel() + c0), minlength=n)
-    sy = np.bincount(lab, wts * (rows.ravel() + r0), minlength=n)
+    sx = np.bincount(lab, wts * (cols + c0), minlength=n)
+    sy = np.bincount(lab, wts * (rows + r0), minlength=n)
     return np.column_stack([sx[ids] / sw[ids], sy[ids] / sw[ids]])
