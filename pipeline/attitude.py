@@ -149,16 +149,48 @@ def _pixel_residuals(Xc: np.ndarray, c: np.ndarray, K: np.ndarray, dist: np.ndar
 _FD_REL_STEP = np.finfo(np.float64).eps ** 0.5  # scipy's '2-point' relative step
 
 
+@njit(cache=True)
+def _residuals(D: np.ndarray, c: np.ndarray, K: np.ndarray, dist: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """r(q) of one frame: Rotation.from_quat(q / |q|).apply(D) projected, minus the centroids, with
+    |q|² - 1 appended. |q| as math.sqrt(q.dot(q)) and the rotation as the BLAS product D @ M.T, which
+    numba's np.dot calls as numpy does (bit-identical; tests/test_pipeline_attitude_fast.py)."""
+    n = math.sqrt(np.dot(q, q))
+    Xc = D @ _quat_matrix(q / n).T
+    return _pixel_residuals(Xc, c, K, dist, n * n - 1.0)
+
+
+@njit(cache=True)
+def _forward_jacobian_t(D: np.ndarray, c: np.ndarray, K: np.ndarray, dist: np.ndarray, x0: np.ndarray,
+                        f0: np.ndarray) -> np.ndarray:
+    """(n, m) transposed forward-difference Jacobian of _residuals at x0 (f0 = r(x0)): the steps and
+    the operations of scipy.optimize._numdiff's dense '2-point' difference (unbounded), in one call
+    instead of one Python call per parameter."""
+    nx, m = x0.size, f0.size
+    J_t = np.empty((nx, m))
+    for i in range(nx):
+        a = abs(x0[i])
+        sign = 1.0 if x0[i] >= 0 else -1.0
+        h = _FD_REL_STEP * sign * (a if (a > 1.0 or a != a) else 1.0)  # np.maximum(1, |x0|): NaN propagates
+        x1 = x0.copy()
+        x1[i] = x0[i] + h
+        f1 = _residuals(D, c, K, dist, x1)
+        dx = (x0[i] + h) - x0[i]
+        for k in range(m):
+            J_t[i, k] = (f1[k] - f0[k]) / dx
+    return J_t
+
+
 class _AttitudeResiduals:
     """The LM problem of one frame: residuals r(q) = (p(P_j, q/|q|, T) - c_j ..., |q|² - 1) and their
     forward-difference Jacobian, each the same floating-point operations as the scipy reference
     (Rotation.from_quat(q / |q|).apply(D), CameraModel.project_cam, least_squares' jac="2-point"), so
     that MINPACK walks the same iterates; the rotation is applied with the same BLAS product
-    (D @ M.T) scipy uses. The last evaluation is kept: MINPACK asks for the Jacobian where it has just
-    evaluated the residuals."""
+    (D @ M.T) scipy uses. Both are single numba calls (_residuals, _forward_jacobian_t). The last
+    evaluation is kept: MINPACK asks for the Jacobian where it has just evaluated the residuals."""
 
     def __init__(self, D: np.ndarray, c: np.ndarray, camera: CameraModel):
-        self.D, self.c, self.K, self.dist = D, c, camera.K, camera.dist
+        self.D, self.c = np.ascontiguousarray(D, dtype=float), np.ascontiguousarray(c, dtype=float)
+        self.K, self.dist = np.ascontiguousarray(camera.K, dtype=float), np.ascontiguousarray(camera.dist, dtype=float)
         self._last_x: bytes | None = None
         self._last_f: np.ndarray | None = None
 
@@ -166,23 +198,14 @@ class _AttitudeResiduals:
         key = q.tobytes()
         if key == self._last_x:
             return self._last_f.copy()
-        n = math.sqrt(q.dot(q))  # np.linalg.norm's own formula for a 1-D array
-        Xc = self.D @ _quat_matrix(q / n).T
-        f = _pixel_residuals(Xc, self.c, self.K, self.dist, n * n - 1.0)
+        f = _residuals(self.D, self.c, self.K, self.dist, np.ascontiguousarray(q, dtype=float))
         self._last_x, self._last_f = key, f
         return f.copy()
 
     def jac(self, x0: np.ndarray) -> np.ndarray:
         """scipy.optimize._numdiff's dense '2-point' difference at x0 (unbounded)."""
-        f0 = self(x0)
-        sign_x0 = (x0 >= 0).astype(float) * 2 - 1
-        h = _FD_REL_STEP * sign_x0 * np.maximum(1.0, np.abs(x0))
-        J_t = np.empty((x0.size, f0.size))
-        for i in range(x0.size):
-            x1 = np.copy(x0)
-            x1[i] = x0[i] + h[i]
-            J_t[i] = (self(x1) - f0) / ((x0[i] + h[i]) - x0[i])
-        return J_t.T
+        x0 = np.ascontiguousarray(x0, dtype=float)
+        return _forward_jacobian_t(self.D, self.c, self.K, self.dist, x0, self(x0)).T
 
 
 # MINPACK's termination codes -> success, as least_squares(method="lm") maps them (1-4 converged,
