@@ -5,6 +5,16 @@ With a run directory (an hdt1b run with the LIDAR and digicam stages: `hdtsim ru
 
     .venv/bin/python benchmarks/bench_pipeline.py RUN
 
+With --parts, the parts of the stage that issue 16 made faster are timed one by one on the run's
+recordings, without writing anything (median of --repeat N, wall and CPU seconds, with the load
+average): the imports of `hdtsim process` (in a fresh interpreter), reading the recordings and the
+digicam frames, the light centroids and LED blobs, the calibration, the digicam attitude (both
+passes of the LM), and the hazards + site of every products/points_<name>.parquet. Each part's
+result is checked against the run's own products/ (attitude_frames.parquet, maps_<name>.npz,
+site_<name>.json): "identical" means bit for bit.
+
+    .venv/bin/python benchmarks/bench_pipeline.py RUN --parts [--repeat 5]
+
 Without one, the chain's pure modules are timed on hdt1b-sized synthetic inputs: 30 s of 400 Hz IMU,
 100 Hz LDM over a 760 m track, 300 digicam frames of 30 lights, 70 000 LIDAR samples, a 65 m x 12 m map.
 
@@ -99,8 +109,117 @@ def main_run(root: str) -> None:
             print(f"{k}: {v}")
 
 
+def _clock(fn, repeat: int):
+    """(result, median wall s, median CPU s) of `repeat` calls of fn()."""
+    walls, cpus = [], []
+    out = None
+    for _ in range(repeat):
+        w0, c0 = time.perf_counter(), time.process_time()
+        out = fn()
+        walls.append(time.perf_counter() - w0)
+        cpus.append(time.process_time() - c0)
+    return out, float(np.median(walls)), float(np.median(cpus))
+
+
+def _import_seconds() -> tuple[float, float]:
+    """Wall and CPU seconds of `import hdtsim.pipeline.process` (+ its chain) in a fresh interpreter."""
+    import json
+    import os
+    import subprocess
+
+    code = ("import time; w=time.perf_counter(); c=time.process_time(); import hdtsim.pipeline.process; "
+            "import json; print(json.dumps([time.perf_counter()-w, time.process_time()-c]))")
+    import hdtsim
+
+    env = dict(os.environ, PYTHONPATH=str(Path(hdtsim.__file__).resolve().parents[1]))  # the code being timed
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    return tuple(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+def main_parts(root: str, repeat: int) -> None:
+    import json
+    import os
+
+    import pyarrow.parquet as pq
+
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.pipeline import chain
+    from hdtsim.pipeline import io as pio
+    from hdtsim.pipeline import process as proc
+    from hdtsim.pipeline.config import PipelineConfig
+
+    run = RunDir(root)
+    cfg = PipelineConfig.model_validate(run.read_manifest().get("config", {}).get("pipeline") or {})
+    print(f"run {root}; {os.cpu_count()} cores; load average {' '.join(f'{v:.2f}' for v in os.getloadavg())}; "
+          f"median of {repeat}")
+    rows = []
+
+    def part(name, fn, check=None):
+        out, wall, cpu = _clock(fn, repeat)
+        rows.append((name, wall, cpu, "" if check is None else check(out)))
+        print(f"  {name:34s} {wall:7.3f} s wall {cpu:7.3f} s CPU  {rows[-1][3]}", flush=True)
+        return out
+
+    iw, ic = _import_seconds()
+    rows.append(("imports (fresh interpreter)", iw, ic, ""))
+    print(f"  {'imports (fresh interpreter)':34s} {iw:7.3f} s wall {ic:7.3f} s CPU", flush=True)
+    job = proc._Job(run, cfg, proc.ProcessResult(), lambda msg: None)
+    rec = part("read recordings", lambda: proc._read_recordings(job))
+    tp = proc._truth_position(job, rec)
+    table, meta = pio.read_digicam_frames(run)
+    files = [run.sensors / "digicam" / str(f) for f in table["file"]]
+    images = part(f"read {len(files)} digicam frames", lambda: [pio.read_image(f) for f in files])
+    cents, blobs = part("centroids + LED blobs", lambda: chain.frame_centroids(images, cfg))
+    views = part("read calibration views", lambda: (pio.read_calibration_views(run), pio.read_calibration_board_poses(run)))
+    (names, imgs, board), board_survey = views
+    if cfg.calibration.camera_pose != "calibration":
+        board_survey = None
+    cal = part("calibration", lambda: chain.calibrate_camera(names, imgs, board, board_survey, cfg))
+    T_bench_cam, _ = chain.camera_pose(cal, rec.alignment.poses["digicam"], cfg)
+    ref_att = run.products / "attitude_frames.parquet"
+
+    def same_attitude(digi):
+        if not ref_att.exists():
+            return ""
+        t = pq.read_table(ref_att)
+        cols = digi.columns()
+        same = all(np.asarray(cols[k]).tobytes() == t.column(k).to_numpy().tobytes()
+                   for k in ("t_s", "qx", "qy", "qz", "qw", "rms_px", "nfev", "loops"))
+        return "identical to products/attitude_frames.parquet" if same else "DIFFERS from products/attitude_frames.parquet"
+
+    part("digicam attitude (LM, 2 passes)", lambda: chain.digicam_attitude(
+        table["frame_index"], cents, blobs, float(rec.timing["led_activation_t_s"]), chain.frame_rate(cfg.digicam, meta),
+        tp, chain.light_positions(rec.survey), cal.camera(), T_bench_cam, rec.alignment.poses["retro"],
+        rec.sled_survey.T_mrf_bench.rotation, cfg), same_attitude)
+    frame, extent = chain.map_frame(rec.survey, rec.sled_survey, cfg.hazards)
+    for name in cfg.motion_correct:
+        path = run.products / f"points_{name}.parquet"
+        if not path.exists():
+            continue
+        t = pq.read_table(path)
+        pts = np.column_stack([t.column(k).to_numpy() for k in ("x_mrf_m", "y_mrf_m", "z_mrf_m")])
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+
+        def same_maps(out, name=name):
+            maps, site = out
+            ref = run.products / f"maps_{name}.npz"
+            if not ref.exists():
+                return ""
+            with np.load(ref) as z:
+                same = all(np.asarray(v).tobytes() == z[k].tobytes() for k, v in maps.arrays().items())
+            ref_site = run.products / f"site_{name}.json"
+            if ref_site.exists():
+                same &= json.loads(ref_site.read_text()) == json.loads(json.dumps({"trajectory": name, **site.to_json()}))
+            return "identical to the run's maps and site" if same else "DIFFERS from the run's maps or site"
+
+        part(f"hazards + site ({name})", lambda: chain.hazards_and_site(pts, frame, extent, cfg), same_maps)
+    print(f"  {'sum of the parts':34s} {sum(r[1] for r in rows):7.3f} s wall {sum(r[2] for r in rows):7.3f} s CPU")
+
+
 if __name__ == "__main__":
-    if len(sys.argv) > 1:
+    if len(sys.argv) > 2 and sys.argv[2] == "--parts":
+        main_parts(sys.argv[1], int(sys.argv[4]) if len(sys.argv) > 4 and sys.argv[3] == "--repeat" else 3)
+    elif len(sys.argv) > 1:
         main_run(sys.argv[1])
     else:
         main()
