@@ -237,55 +237,107 @@ def _kth_smallest(a: np.ndarray, n: int, k: int) -> float:
 
 
 @njit(cache=True)
-def _trimmed_selection(Hz: np.ndarray, plane: np.ndarray, valid: np.ndarray, keep_n: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """Per row: the `keep_n` valid bins of smallest |Hz - plane| (the LTS C-step's kept set). Where the
-    keep_n-th and the next smallest residual tie, or a residual is NaN, the set depends on how a sort
-    breaks ties: such rows are flagged (`undecided`) for np.argsort to decide, as the reference does."""
-    N, m = Hz.shape
-    sel = np.zeros((N, m), dtype=np.bool_)
-    undecided = np.zeros(N, dtype=np.bool_)
+def _trimmed_selection_rows(Hz: np.ndarray, plane: np.ndarray, valid: np.ndarray, keep_n: np.ndarray,
+                            rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For row rows[r] of (N, m) Hz / valid / keep_n (and row r of the (len(rows), m) plane): the
+    `keep_n` valid bins of smallest |Hz - plane| (the LTS C-step's kept set), read in place (no copies
+    of the active rows). Where the keep_n-th and the next smallest residual tie, or a residual is NaN,
+    the set depends on how a sort breaks ties: such rows are flagged (`undecided`) for np.argsort to
+    decide, as the reference does."""
+    R = rows.size
+    m = Hz.shape[1]
+    sel = np.zeros((R, m), dtype=np.bool_)
+    undecided = np.zeros(R, dtype=np.bool_)
     res = np.empty(m)
     buf = np.empty(m)
-    for n in range(N):
+    for r in range(R):
+        n = rows[r]
         kn = keep_n[n]
         cnt = 0
         nan = False
         for k in range(m):
             if valid[n, k]:
-                r = abs(Hz[n, k] - plane[n, k])
-                nan |= np.isnan(r)
-                res[k] = r
-                buf[cnt] = r
+                e = abs(Hz[n, k] - plane[r, k])
+                nan |= np.isnan(e)
+                res[k] = e
+                buf[cnt] = e
                 cnt += 1
         if kn <= 0 or cnt == 0:
             continue
         if nan:
-            undecided[n] = True
+            undecided[r] = True
             continue
         if kn >= cnt:  # every valid bin ranks below keep_n
             for k in range(m):
-                sel[n, k] = valid[n, k]
+                sel[r, k] = valid[n, k]
             continue
         t = _kth_smallest(buf, cnt, kn - 1)
         if buf[kn:cnt].min() == t:
-            undecided[n] = True
+            undecided[r] = True
             continue
         for k in range(m):
             if valid[n, k] and res[k] <= t:
-                sel[n, k] = True
+                sel[r, k] = True
     return sel, undecided
 
 
-def _lts_keep(Hz: np.ndarray, plane: np.ndarray, valid: np.ndarray, keep_n: np.ndarray) -> np.ndarray:
+def _trimmed_selection(Hz: np.ndarray, plane: np.ndarray, valid: np.ndarray, keep_n: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """_trimmed_selection_rows over every row (all arrays (N, m), keep_n (N,))."""
+    return _trimmed_selection_rows(Hz, plane, valid, np.asarray(keep_n, np.int64), np.arange(len(Hz)))
+
+
+@njit(cache=True)
+def _normal_equations_rows(Hz: np.ndarray, sel: np.ndarray, A1: np.ndarray, rows: np.ndarray, w: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The C-step's refit of rows `rows` of (N, m) Hz read in place: per row r, the normal equations
+    over its selected bins sel[r] (summed as _normal_equations sums them: bit-identical), and whether
+    the kept set changed from w[rows[r]], which it then replaces. Returns (M, y, changed)."""
+    R = rows.size
+    m = Hz.shape[1]
+    changed = np.zeros(R, dtype=np.bool_)
+    M = np.empty((R, 3, 3))
+    y = np.empty((R, 3))
+    for r in range(R):
+        n = rows[r]
+        s0 = su = sv = suu = suv = svv = 0.0
+        y0 = y1 = y2 = 0.0
+        for k in range(m):
+            if sel[r, k]:
+                h, u, v = Hz[n, k], A1[k, 1], A1[k, 2]
+                y0 += h * A1[k, 0]
+                y1 += h * u
+                y2 += h * v
+                s0 += A1[k, 0] * A1[k, 0]
+                su += A1[k, 0] * u
+                sv += A1[k, 0] * v
+                suu += u * u
+                suv += u * v
+                svv += v * v
+            if sel[r, k] != w[n, k]:
+                changed[r] = True
+                w[n, k] = sel[r, k]
+        M[r, 0, 0], M[r, 0, 1], M[r, 0, 2] = s0, su, sv
+        M[r, 1, 0], M[r, 1, 1], M[r, 1, 2] = su, suu, suv
+        M[r, 2, 0], M[r, 2, 1], M[r, 2, 2] = sv, suv, svv
+        y[r, 0], y[r, 1], y[r, 2] = y0, y1, y2
+    return M, y, changed
+
+
+def _lts_keep(Hz: np.ndarray, plane: np.ndarray, valid: np.ndarray, keep_n: np.ndarray,
+              rows: np.ndarray | None = None) -> np.ndarray:
     """(rank of |Hz - plane| along each row < keep_n) & valid, the rank by np.argsort (invalid bins
-    ranked last), computed with a selection where ties cannot matter. All arrays (N, m), keep_n (N,)."""
-    sel, undecided = _trimmed_selection(Hz, plane, valid, keep_n)
-    rows = np.nonzero(undecided)[0]
-    if len(rows):
-        res = np.where(valid[rows], np.abs(Hz[rows] - plane[rows]), np.inf)
+    ranked last), computed with a selection where ties cannot matter. Hz, valid (N, m), keep_n (N,);
+    `rows` (default all) the rows to decide, plane (len(rows), m) at them; returns (len(rows), m)."""
+    rows = np.arange(len(Hz)) if rows is None else rows
+    keep_n = np.asarray(keep_n, np.int64)
+    sel, undecided = _trimmed_selection_rows(Hz, plane, valid, keep_n, rows)
+    und = np.nonzero(undecided)[0]
+    if len(und):
+        n = rows[und]
+        res = np.where(valid[n], np.abs(Hz[n] - plane[und]), np.inf)
         rank = np.argsort(np.argsort(res, axis=1), axis=1)
-        sel[rows] = (rank < keep_n[rows, None]) & valid[rows]
+        sel[und] = (rank < keep_n[n, None]) & valid[n]
     return sel
 
 
@@ -300,16 +352,16 @@ def _lts_plane_fit(Hz: np.ndarray, valid: np.ndarray, A1: np.ndarray, coverage: 
     """Least trimmed squares by C-steps, started from the plain fit: keep the ceil(coverage * n) bins
     of smallest residual, refit, until the kept set stops changing or after `steps` C-steps. Each row
     is its own problem, so a row whose kept set stopped changing (a fixed point) leaves the iteration;
-    the result is the one of iterating all rows together until all have stopped."""
+    the result is the one of iterating all rows together until all have stopped. The active rows are
+    read in place by the two kernels of a step (selection, normal equations), never copied out."""
     coef = _plane_fit(Hz, valid, A1)
     keep_n = np.ceil(coverage * valid.sum(axis=1)).astype(np.int64)
     w = valid.copy()
     active = np.arange(len(Hz))
     for _ in range(steps):
-        w_new = _lts_keep(Hz[active], np.einsum("...i,ki->...k", coef[active], A1), valid[active], keep_n[active])
-        coef[active] = _plane_fit(Hz[active], w_new, A1)
-        changed = np.any(w_new != w[active], axis=1)
-        w[active] = w_new
+        sel = _lts_keep(Hz, np.einsum("...i,ki->...k", coef[active], A1), valid, keep_n, active)
+        M, y, changed = _normal_equations_rows(Hz, sel, A1, active, w)
+        coef[active] = _solve3(M, y)  # numpy's batched LAPACK solve, as the plain fit
         active = active[changed]
         if not len(active):
             break
