@@ -85,6 +85,31 @@ class AttitudeSeries:
         return Rotation.from_quat(q)
 
 
+@njit(cache=True)
+def _nearest(c_xy: np.ndarray, p_xy: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per centroid, the nearest of the projected lights p_xy[idx] and its squared distance: the
+    distances as numpy's ((c - p) ** 2).sum(axis=1) (dx*dx + dy*dy), the first minimum (a NaN first)
+    as np.argmin picks it; bit-identical to the array form, without the (M, L, 2) temporaries."""
+    n = c_xy.shape[0]
+    m = np.empty(n, dtype=np.int64)
+    dm = np.empty(n)
+    for i in range(n):
+        best, bd = 0, np.inf
+        for jj in range(idx.size):
+            j = idx[jj]
+            dx = c_xy[i, 0] - p_xy[j, 0]
+            dy = c_xy[i, 1] - p_xy[j, 1]
+            d = dx * dx + dy * dy
+            if d != d:  # argmin: the first NaN
+                best, bd = jj, d
+                break
+            if jj == 0 or d < bd:
+                best, bd = jj, d
+        m[i] = idx[best]
+        dm[i] = bd
+    return m, dm
+
+
 def _match(c_xy: np.ndarray, p_xy: np.ndarray, cand: np.ndarray, gate_px: float | None,
            unique: bool = False) -> np.ndarray:
     """m(i): the nearest candidate projected light to each centroid (-1 beyond the gate or none).
@@ -93,21 +118,44 @@ def _match(c_xy: np.ndarray, p_xy: np.ndarray, cand: np.ndarray, gate_px: float 
     idx = np.nonzero(cand)[0]
     if len(idx) == 0 or len(c_xy) == 0:
         return m
-    d2 = ((c_xy[:, None, :] - p_xy[None, idx, :]) ** 2).sum(axis=2)
     if unique:
         from scipy.optimize import linear_sum_assignment
 
+        d2 = ((c_xy[:, None, :] - p_xy[None, idx, :]) ** 2).sum(axis=2)
         rows, cols = linear_sum_assignment(d2)
         m[rows] = idx[cols]
         dm = np.full(len(c_xy), np.inf)
         dm[rows] = d2[rows, cols]
     else:
-        best = np.argmin(d2, axis=1)
-        m = idx[best]
-        dm = d2[np.arange(len(c_xy)), best]
+        m, dm = _nearest(np.ascontiguousarray(c_xy, dtype=float), np.ascontiguousarray(p_xy, dtype=float), idx)
     if gate_px is not None:
         m = np.where(dm <= gate_px ** 2, m, -1)
     return m
+
+
+@njit(cache=True, error_model="numpy")
+def _project_candidates(D: np.ndarray, M: np.ndarray, K: np.ndarray, dist: np.ndarray, margin: float,
+                        width: float, height: float) -> tuple[np.ndarray, np.ndarray]:
+    """CameraModel.project of the lights (D = P - T, M = R_cam_mrf.as_matrix(): Rotation.apply is the
+    BLAS product D @ M.T) and the candidate mask of solve_frame (in front of the camera, within
+    `margin` of the image), each operation as project_cam / core.lens.distort do it (bit-identical)."""
+    Xc = D @ M.T
+    n = D.shape[0]
+    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
+    p = np.empty((n, 2))
+    cand = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        x = Xc[i, 0] / Xc[i, 2]
+        y = Xc[i, 1] / Xc[i, 2]
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        u = K[0, 0] * xd + K[0, 1] * yd + K[0, 2]
+        v = K[1, 1] * yd + K[1, 2]
+        p[i, 0], p[i, 1] = u, v
+        cand[i] = (Xc[i, 2] > 0) & (u > -margin) & (u < width + margin) & (v > -margin) & (v < height + margin)
+    return p, cand
 
 
 @njit(cache=True)
@@ -240,11 +288,12 @@ def solve_frame(c_xy: np.ndarray, lights_mrf: np.ndarray, T_mrf: np.ndarray, cam
     rms = np.nan
     loops = 0
     m = np.full(len(c_xy), -1)
-    margin = cfg.image_margin_px
+    margin = float(cfg.image_margin_px)
+    D = np.ascontiguousarray(np.asarray(lights_mrf, float) - np.asarray(T_mrf, float))
+    K, dist = np.ascontiguousarray(camera.K, dtype=float), np.ascontiguousarray(camera.dist, dtype=float)
     for loops in range(1, cfg.max_loops + 1):
-        p, z = camera.project(lights_mrf, R, T_mrf)
-        cand = (z > 0) & (p[:, 0] > -margin) & (p[:, 0] < camera.width + margin) \
-            & (p[:, 1] > -margin) & (p[:, 1] < camera.height + margin)
+        p, cand = _project_candidates(D, np.ascontiguousarray(R.as_matrix()), K, dist, margin, float(camera.width),
+                                      float(camera.height))
         m = _match(c_xy, p, cand, cfg.max_match_px, cfg.matching == "unique")
         if prev is not None and np.array_equal(m, prev):
             break
