@@ -120,9 +120,16 @@ def _kernels():
         _fwhm_bins(np.zeros(1, np.int64), np.array([3.5]), np.array([0, 8], np.int64), bins,
                    np.exp(-0.5 * (bins - 3.5) ** 2))
 
+    def pipeline():  # the detection chain's attitude and hazard kernels (issue 16), as a run calls them
+        from hdtsim.pipeline.attitude import warm_kernels as attitude
+        from hdtsim.pipeline.hazards import warm_kernels as hazards
+
+        attitude()
+        hazards()
+
     return [("_pose.spline_pose", pose), ("_pose.beam_axes_mrf", axes), ("_fused.pulse_chain", chain),
             ("_truth.compact_parts", parts), ("_refine.refine_hits", refine), ("_fused.counter_normals", normals),
-            ("waveform_out._fwhm_bins", fwhm)]
+            ("waveform_out._fwhm_bins", fwhm), ("pipeline.attitude+hazards", pipeline)]
 
 
 def precompile(verbose: bool = False) -> dict[str, dict[str, float]]:

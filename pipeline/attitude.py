@@ -344,3 +344,14 @@ def estimate_attitudes(centroids_xy: list[np.ndarray], cam_position_mrf: np.ndar
             solved[f] = True
             last = sol.R_cam_mrf
     return AttitudeSeries(quat, solved, rms, n_l, loops, nfev, tuple(reasons))
+
+
+def warm_kernels() -> None:
+    """Compile (or load from numba's cache) this module's kernels with the argument types a run passes:
+    one small synthetic frame through solve_frame (lidarsim.precompile calls it, so that no run
+    compiles them)."""
+    cam = CameraModel(np.array([[1000.0, 0.0, 320.0], [0.0, 1000.0, 240.0], [0.0, 0.0, 1.0]]),
+                      np.array([-0.1, 0.01, 0.0, 0.0, 0.0]), 640, 480)
+    lights = np.array([[x, y, 50.0] for x in (-4.0, 0.0, 4.0) for y in (-3.0, 0.0, 3.0)])
+    c, _ = cam.project(lights, Rotation.identity(), np.zeros(3))
+    solve_frame(c + 0.1, lights, np.zeros(3), cam, Rotation.from_rotvec([0.0, 0.002, 0.0]))

@@ -490,3 +490,12 @@ def detect_hazards(points_mrf: np.ndarray, frame: MapFrame, extent: tuple[float,
     cost, safety = cost_map(slope, rough, cfg.bin_m, cfg, cfg.lander_diameter_m)
     return HazardMaps(frame, emap, slope, rough, cost, safety, cfg.lander_diameter_m,
                       exceedance(slope, rough, cfg), dilation_radius(cfg, cfg.lander_diameter_m))
+
+
+def warm_kernels() -> None:
+    """Compile (or load from numba's cache) this module's kernels with the argument types a run passes:
+    a small synthetic point cloud through detect_hazards (lidarsim.precompile calls it)."""
+    rng = np.random.default_rng(0)
+    pts = np.column_stack([rng.uniform(0, 4, 2000), rng.uniform(0, 4, 2000), rng.normal(0, 0.05, 2000)])
+    frame = MapFrame(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, 1.0]))
+    detect_hazards(pts, frame, (0.0, 4.0, 0.0, 4.0), HazardConfig())
