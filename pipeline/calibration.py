@@ -349,16 +349,27 @@ def solve_bench_pose(obj: np.ndarray, img_pts: Sequence[np.ndarray], K: np.ndarr
     priors = bool(cfg.survey_priors) and sp > 0 and sr > 0
     R0 = T0.rotation.as_matrix()
 
+    memo: dict[str, tuple[bytes, np.ndarray]] = {}
+
+    def rotated(key: str, rotvec: np.ndarray, left: np.ndarray) -> np.ndarray:
+        """left @ Rotation.from_rotvec(rotvec).as_matrix(), kept for the last rotvec: the Jacobian's
+        differences move one parameter at a time, so most calls repeat the rotations (same bits)."""
+        b = rotvec.tobytes()
+        hit = memo.get(key)
+        if hit is None or hit[0] != b:
+            hit = memo[key] = (b, left @ Rotation.from_rotvec(rotvec).as_matrix())
+        return hit[1]
+
     def unpack(x):
         intr = intr0.copy()
         intr[free] = x[:nf]
         if cfg.fix_aspect_ratio:
             intr[1] = intr[0] * intr0[1] / intr0[0]
-        R_bc = R0 @ Rotation.from_rotvec(x[nf:nf + 3]).as_matrix()
+        R_bc = rotated("bc", x[nf:nf + 3], R0)
         t_bc = x[nf + 3:nf + 6]
         if priors:
             db = x[nf + 6:].reshape(nv, 6)
-            R_bb = Rm_mat @ Rotation.from_rotvec(db[:, :3]).as_matrix()
+            R_bb = rotated("bb", np.ascontiguousarray(db[:, :3]), Rm_mat)
             t_bb = tm + db[:, 3:]
         else:
             db, R_bb, t_bb = None, Rm_mat, tm
