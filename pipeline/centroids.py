@@ -26,6 +26,10 @@ class Centroids:
     # (M, 3) central second moments of each component's pixels (mu20, mu02, mu11: px^2), for the
     # merged-blob rule (pipeline.digicam.merged_blob_mask)
     moments_px2: np.ndarray | None = None
+    # (area, (left, top, width, height)) of the frame's largest component before any test (image
+    # coordinates; (0, (0, 0, 0, 0)) when there is none): the LED blob where the LED's threshold and
+    # connectivity are the lights' (chain.frame_centroids), so the frame is labelled once, not twice
+    largest_blob: tuple[int, tuple[int, int, int, int]] | None = None
 
     def __len__(self) -> int:
         return len(self.xy_px)
@@ -87,7 +91,12 @@ def extract_centroids(image: np.ndarray, cfg: CentroidConfig = CentroidConfig())
                                   np.nonzero(keep)[0] + 1, r0, c0)
     bbox = stats[keep][:, :4].astype(int)
     mom = component_moments(labels, n, np.nonzero(keep)[0] + 1) if keep.any() else np.zeros((0, 3))
-    return Centroids(xy, area[keep].astype(int), bbox, int(n - 1), mom)
+    largest = (0, (0, 0, 0, 0))
+    if len(area):
+        k = int(np.argmax(area))
+        l, t, bw, bh, a = (int(v) for v in stats[k, :5])
+        largest = (a, (l, t, bw, bh))
+    return Centroids(xy, area[keep].astype(int), bbox, int(n - 1), mom, largest)
 
 
 def _component_pixels(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -190,12 +190,18 @@ def frame_rate(cfg: DigicamReadConfig, frames_metadata: dict[str, str]) -> float
 
 
 def frame_centroids(images: Iterable[np.ndarray], cfg: PipelineConfig) -> tuple[list[np.ndarray], list[Blob]]:
-    """Per frame (consumed one at a time): the light centroids (centroids plug-in) and the LED blob."""
+    """Per frame (consumed one at a time): the light centroids (centroids plug-in) and the LED blob.
+    Where the LED is searched with the lights' own threshold and 8-connectivity over the whole frame
+    (the default), its blob is the largest component of the centroids' labelling (Centroids.largest_blob,
+    the same component led_blob finds), so the frame is labelled once."""
+    cc, dc = cfg.centroids, cfg.digicam
+    same_labels = cc.threshold_dn == dc.led_threshold_dn and cc.connectivity == 8 and dc.led_region_px is None
     cents, blobs = [], []
     for img in images:
         c = call_stage("centroids", cfg.centroids, img)
         cents.append(np.asarray(c.xy_px, float).reshape(-1, 2))
-        b = led_blob(img, cfg.digicam)
+        largest = getattr(c, "largest_blob", None) if same_labels and np.asarray(img).size else None
+        b = led_blob(img, dc) if largest is None else Blob(largest[0], largest[1])
         if cfg.centroids.merged.enabled and getattr(c, "moments_px2", None) is not None:  # the merged-blob rule's input
             b = dataclasses.replace(b, light_area_px=np.asarray(c.area_px), light_moments_px2=np.asarray(c.moments_px2))
         blobs.append(b)

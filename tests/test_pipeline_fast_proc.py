@@ -226,3 +226,21 @@ def test_lts_in_place_rows_equal_the_copied_rows():
     M0, y0 = _normal_equations(Hz[rows], sel, A1)
     assert M.tobytes() == M0.tobytes() and y.tobytes() == y0.tobytes()
     assert np.array_equal(changed, np.any(sel != w_before, axis=1)) and np.array_equal(w[rows], sel)
+
+
+def test_led_blob_from_the_lights_labelling_equals_led_blob():
+    """chain.frame_centroids takes the LED blob from the centroids' labelling where the thresholds agree;
+    it is led_blob's, and with another LED threshold or a search region led_blob itself is called."""
+    from hdtsim.pipeline.chain import frame_centroids
+    from hdtsim.pipeline.config import PipelineConfig
+    from hdtsim.pipeline.digicam import led_blob
+
+    rng = np.random.default_rng(4)
+    frames = [_frame(rng) for _ in range(25)] + [np.zeros((40, 60), np.uint8)]
+    for digicam in ({}, {"led_threshold_dn": 200}, {"led_region_px": (10, 10, 150, 100)}):
+        cfg = PipelineConfig.model_validate({"digicam": digicam})
+        _, blobs = frame_centroids(iter(frames), cfg)
+        for img, b in zip(frames, blobs):
+            ref = led_blob(img, cfg.digicam)
+            assert (b.area_px, tuple(b.bbox)) == (ref.area_px, tuple(ref.bbox))
+    assert any(b.area_px > 0 for b in blobs)
