@@ -85,6 +85,31 @@ class AttitudeSeries:
         return Rotation.from_quat(q)
 
 
+@njit(cache=True)
+def _nearest(c_xy: np.ndarray, p_xy: np.ndarray, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per centroid, the nearest of the projected lights p_xy[idx] and its squared distance: the
+    distances as numpy's ((c - p) ** 2).sum(axis=1) (dx*dx + dy*dy), the first minimum (a NaN first)
+    as np.argmin picks it; bit-identical to the array form, without the (M, L, 2) temporaries."""
+    n = c_xy.shape[0]
+    m = np.empty(n, dtype=np.int64)
+    dm = np.empty(n)
+    for i in range(n):
+        best, bd = 0, np.inf
+        for jj in range(idx.size):
+            j = idx[jj]
+            dx = c_xy[i, 0] - p_xy[j, 0]
+            dy = c_xy[i, 1] - p_xy[j, 1]
+            d = dx * dx + dy * dy
+            if d != d:  # argmin: the first NaN
+                best, bd = jj, d
+                break
+            if jj == 0 or d < bd:
+                best, bd = jj, d
+        m[i] = idx[best]
+        dm[i] = bd
+    return m, dm
+
+
 def _match(c_xy: np.ndarray, p_xy: np.ndarray, cand: np.ndarray, gate_px: float | None,
            unique: bool = False) -> np.ndarray:
     """m(i): the nearest candidate projected light to each centroid (-1 beyond the gate or none).
@@ -93,21 +118,44 @@ def _match(c_xy: np.ndarray, p_xy: np.ndarray, cand: np.ndarray, gate_px: float 
     idx = np.nonzero(cand)[0]
     if len(idx) == 0 or len(c_xy) == 0:
         return m
-    d2 = ((c_xy[:, None, :] - p_xy[None, idx, :]) ** 2).sum(axis=2)
     if unique:
         from scipy.optimize import linear_sum_assignment
 
+        d2 = ((c_xy[:, None, :] - p_xy[None, idx, :]) ** 2).sum(axis=2)
         rows, cols = linear_sum_assignment(d2)
         m[rows] = idx[cols]
         dm = np.full(len(c_xy), np.inf)
         dm[rows] = d2[rows, cols]
     else:
-        best = np.argmin(d2, axis=1)
-        m = idx[best]
-        dm = d2[np.arange(len(c_xy)), best]
+        m, dm = _nearest(np.ascontiguousarray(c_xy, dtype=float), np.ascontiguousarray(p_xy, dtype=float), idx)
     if gate_px is not None:
         m = np.where(dm <= gate_px ** 2, m, -1)
     return m
+
+
+@njit(cache=True, error_model="numpy")
+def _project_candidates(D: np.ndarray, M: np.ndarray, K: np.ndarray, dist: np.ndarray, margin: float,
+                        width: float, height: float) -> tuple[np.ndarray, np.ndarray]:
+    """CameraModel.project of the lights (D = P - T, M = R_cam_mrf.as_matrix(): Rotation.apply is the
+    BLAS product D @ M.T) and the candidate mask of solve_frame (in front of the camera, within
+    `margin` of the image), each operation as project_cam / core.lens.distort do it (bit-identical)."""
+    Xc = D @ M.T
+    n = D.shape[0]
+    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
+    p = np.empty((n, 2))
+    cand = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        x = Xc[i, 0] / Xc[i, 2]
+        y = Xc[i, 1] / Xc[i, 2]
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        u = K[0, 0] * xd + K[0, 1] * yd + K[0, 2]
+        v = K[1, 1] * yd + K[1, 2]
+        p[i, 0], p[i, 1] = u, v
+        cand[i] = (Xc[i, 2] > 0) & (u > -margin) & (u < width + margin) & (v > -margin) & (v < height + margin)
+    return p, cand
 
 
 @njit(cache=True)
@@ -149,16 +197,48 @@ def _pixel_residuals(Xc: np.ndarray, c: np.ndarray, K: np.ndarray, dist: np.ndar
 _FD_REL_STEP = np.finfo(np.float64).eps ** 0.5  # scipy's '2-point' relative step
 
 
+@njit(cache=True)
+def _residuals(D: np.ndarray, c: np.ndarray, K: np.ndarray, dist: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """r(q) of one frame: Rotation.from_quat(q / |q|).apply(D) projected, minus the centroids, with
+    |q|² - 1 appended. |q| as math.sqrt(q.dot(q)) and the rotation as the BLAS product D @ M.T, which
+    numba's np.dot calls as numpy does (bit-identical; tests/test_pipeline_attitude_fast.py)."""
+    n = math.sqrt(np.dot(q, q))
+    Xc = D @ _quat_matrix(q / n).T
+    return _pixel_residuals(Xc, c, K, dist, n * n - 1.0)
+
+
+@njit(cache=True)
+def _forward_jacobian_t(D: np.ndarray, c: np.ndarray, K: np.ndarray, dist: np.ndarray, x0: np.ndarray,
+                        f0: np.ndarray) -> np.ndarray:
+    """(n, m) transposed forward-difference Jacobian of _residuals at x0 (f0 = r(x0)): the steps and
+    the operations of scipy.optimize._numdiff's dense '2-point' difference (unbounded), in one call
+    instead of one Python call per parameter."""
+    nx, m = x0.size, f0.size
+    J_t = np.empty((nx, m))
+    for i in range(nx):
+        a = abs(x0[i])
+        sign = 1.0 if x0[i] >= 0 else -1.0
+        h = _FD_REL_STEP * sign * (a if (a > 1.0 or a != a) else 1.0)  # np.maximum(1, |x0|): NaN propagates
+        x1 = x0.copy()
+        x1[i] = x0[i] + h
+        f1 = _residuals(D, c, K, dist, x1)
+        dx = (x0[i] + h) - x0[i]
+        for k in range(m):
+            J_t[i, k] = (f1[k] - f0[k]) / dx
+    return J_t
+
+
 class _AttitudeResiduals:
     """The LM problem of one frame: residuals r(q) = (p(P_j, q/|q|, T) - c_j ..., |q|² - 1) and their
     forward-difference Jacobian, each the same floating-point operations as the scipy reference
     (Rotation.from_quat(q / |q|).apply(D), CameraModel.project_cam, least_squares' jac="2-point"), so
     that MINPACK walks the same iterates; the rotation is applied with the same BLAS product
-    (D @ M.T) scipy uses. The last evaluation is kept: MINPACK asks for the Jacobian where it has just
-    evaluated the residuals."""
+    (D @ M.T) scipy uses. Both are single numba calls (_residuals, _forward_jacobian_t). The last
+    evaluation is kept: MINPACK asks for the Jacobian where it has just evaluated the residuals."""
 
     def __init__(self, D: np.ndarray, c: np.ndarray, camera: CameraModel):
-        self.D, self.c, self.K, self.dist = D, c, camera.K, camera.dist
+        self.D, self.c = np.ascontiguousarray(D, dtype=float), np.ascontiguousarray(c, dtype=float)
+        self.K, self.dist = np.ascontiguousarray(camera.K, dtype=float), np.ascontiguousarray(camera.dist, dtype=float)
         self._last_x: bytes | None = None
         self._last_f: np.ndarray | None = None
 
@@ -166,23 +246,14 @@ class _AttitudeResiduals:
         key = q.tobytes()
         if key == self._last_x:
             return self._last_f.copy()
-        n = math.sqrt(q.dot(q))  # np.linalg.norm's own formula for a 1-D array
-        Xc = self.D @ _quat_matrix(q / n).T
-        f = _pixel_residuals(Xc, self.c, self.K, self.dist, n * n - 1.0)
+        f = _residuals(self.D, self.c, self.K, self.dist, np.ascontiguousarray(q, dtype=float))
         self._last_x, self._last_f = key, f
         return f.copy()
 
     def jac(self, x0: np.ndarray) -> np.ndarray:
         """scipy.optimize._numdiff's dense '2-point' difference at x0 (unbounded)."""
-        f0 = self(x0)
-        sign_x0 = (x0 >= 0).astype(float) * 2 - 1
-        h = _FD_REL_STEP * sign_x0 * np.maximum(1.0, np.abs(x0))
-        J_t = np.empty((x0.size, f0.size))
-        for i in range(x0.size):
-            x1 = np.copy(x0)
-            x1[i] = x0[i] + h[i]
-            J_t[i] = (self(x1) - f0) / ((x0[i] + h[i]) - x0[i])
-        return J_t.T
+        x0 = np.ascontiguousarray(x0, dtype=float)
+        return _forward_jacobian_t(self.D, self.c, self.K, self.dist, x0, self(x0)).T
 
 
 # MINPACK's termination codes -> success, as least_squares(method="lm") maps them (1-4 converged,
@@ -217,11 +288,12 @@ def solve_frame(c_xy: np.ndarray, lights_mrf: np.ndarray, T_mrf: np.ndarray, cam
     rms = np.nan
     loops = 0
     m = np.full(len(c_xy), -1)
-    margin = cfg.image_margin_px
+    margin = float(cfg.image_margin_px)
+    D = np.ascontiguousarray(np.asarray(lights_mrf, float) - np.asarray(T_mrf, float))
+    K, dist = np.ascontiguousarray(camera.K, dtype=float), np.ascontiguousarray(camera.dist, dtype=float)
     for loops in range(1, cfg.max_loops + 1):
-        p, z = camera.project(lights_mrf, R, T_mrf)
-        cand = (z > 0) & (p[:, 0] > -margin) & (p[:, 0] < camera.width + margin) \
-            & (p[:, 1] > -margin) & (p[:, 1] < camera.height + margin)
+        p, cand = _project_candidates(D, np.ascontiguousarray(R.as_matrix()), K, dist, margin, float(camera.width),
+                                      float(camera.height))
         m = _match(c_xy, p, cand, cfg.max_match_px, cfg.matching == "unique")
         if prev is not None and np.array_equal(m, prev):
             break
@@ -272,3 +344,14 @@ def estimate_attitudes(centroids_xy: list[np.ndarray], cam_position_mrf: np.ndar
             solved[f] = True
             last = sol.R_cam_mrf
     return AttitudeSeries(quat, solved, rms, n_l, loops, nfev, tuple(reasons))
+
+
+def warm_kernels() -> None:
+    """Compile (or load from numba's cache) this module's kernels with the argument types a run passes:
+    one small synthetic frame through solve_frame (lidarsim.precompile calls it, so that no run
+    compiles them)."""
+    cam = CameraModel(np.array([[1000.0, 0.0, 320.0], [0.0, 1000.0, 240.0], [0.0, 0.0, 1.0]]),
+                      np.array([-0.1, 0.01, 0.0, 0.0, 0.0]), 640, 480)
+    lights = np.array([[x, y, 50.0] for x in (-4.0, 0.0, 4.0) for y in (-3.0, 0.0, 3.0)])
+    c, _ = cam.project(lights, Rotation.identity(), np.zeros(3))
+    solve_frame(c + 0.1, lights, np.zeros(3), cam, Rotation.from_rotvec([0.0, 0.002, 0.0]))
