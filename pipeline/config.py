@@ -231,8 +231,13 @@ class LidarNavConfig(StrictModel):
     covariance_inflation: Annotated[float, Field(ge=1, le=1e6)] = 100.0
     # a frame whose normalised innovation (χ² per observed direction) exceeds this is not fed
     innovation_gate: Annotated[float, Field(gt=0, le=1e6)] = 25.0
-    # add the pose covariance of the frame that started the map to every measurement (the map inherits
-    # that frame's pose error, which the LIDAR alone cannot observe)
+    # how a scan-to-map registration is fed (lidar_aided; docs/pipeline.md): "clone" -- as a measurement of
+    # the difference between the current pose error and those of the map frames' epochs, cloned into the
+    # filter state (stochastic cloning); "absolute" -- the earlier model, as a measurement of the current
+    # error alone (with anchor_covariance), kept to measure against
+    relative_model: Literal["clone", "absolute"] = "clone"
+    # relative_model "absolute" only: add the pose covariance of the frame that started the map to every
+    # measurement (the map inherits that frame's pose error, which the LIDAR alone cannot observe)
     anchor_covariance: bool = True
     # "pose": the registration's observed directions of [δt, δθ] are fed; "translation": only δt, its
     # rotation marginalised (docs/pipeline.md: a frame's rotation carries the LIDAR-IMU misalignment and

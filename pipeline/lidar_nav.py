@@ -11,14 +11,26 @@ Per frame k (its returns s_L at their own fire times t):
 2. register the deskewed frame onto the map — the last `map_frames` frames, each as it was registered
    (pipeline/registration.py: point-to-plane ICP about the frame's centroid c, solved only in the
    observed eigen-directions of its information matrix);
-3. feed the correction δ = [δt, δθ] to the filter as a measurement of the error state at the update
-   epoch: δp_imu = δt + δθ × (p_imu - c) and ψ = δθ (C_true = exp([ψ×]) C), i.e.
-   δt = δp + [(p_imu - c)×] ψ, δθ = ψ; only its projection Uᵀδ on the observed directions U is fed,
-   with covariance `covariance_inflation`·diag(1/λ) plus, with `anchor_covariance`, the pose
-   covariance of the frame that started the map (the map inherits that frame's error, which the LIDAR
-   alone cannot observe; the correlation with the current error is ignored, which is conservative);
-   a frame whose normalised innovation exceeds `innovation_gate` is not fed;
-4. the registered frame joins the map (the oldest beyond `map_frames` leaves it).
+3. feed the correction δ = [δt, δθ] to the filter. A frame's points carry the pose error of its epoch,
+   e = (δp, δv, ψ) with C_true = exp([ψ×]) C: a return fired τ before the update epoch is off by
+   δp - δv τ + ψ × (p - p_imu), i.e. the frame as a rigid body about c by
+   A e = [δp - τ̄ δv + [(p_imu - c)×] ψ ; ψ]   (τ̄ the frame's mean time before the epoch).
+   - `relative_model: clone` (default, `lidar_aided`): the map is made of past frames, each placed with
+     the filter's estimate of its own epoch, so the registration measures the DIFFERENCE of the current
+     pose error and theirs. Each frame's epoch is cloned into the filter state (stochastic cloning,
+     pipeline/navigation.py) and, with Hs_j the information the pairs with map frame j contribute
+     (Σ_j Hs_j = Hs, in the scaled parameters x = D δ),
+       z = V_oᵀ x = V_oᵀ D A e_now - Σ_j Λ_o⁻¹ V_oᵀ Hs_j D A_j e_j + ν,
+     (V_o, Λ_o the observed eigen-directions and values of Hs), fed with R = `covariance_inflation`·Λ_o⁻¹.
+     The update corrects the clones too, and each map frame is re-placed with its clone's corrected
+     estimate before the next registration;
+   - `relative_model: absolute` (the earlier model, kept to measure against): the correction is fed as a
+     measurement of the current error alone, z = V_oᵀ D A e_now, with the pose covariance of the frame
+     that started the map added to R when `anchor_covariance` (correlations ignored);
+   - with a fixed reference (`lidar_trn`, the surveyed model) the measurement is absolute: z = V_oᵀ D A e_now.
+   Only the observed directions are fed; a frame whose normalised innovation exceeds `innovation_gate`
+   is not fed;
+4. the frame joins the map (the oldest beyond `map_frames` leaves it).
 The first usable frame only starts the map. Frames with fewer than `min_returns` returns are skipped.
 """
 from __future__ import annotations
@@ -86,13 +98,46 @@ def deskew(t_s: np.ndarray, points_l_m: np.ndarray, t_hist: np.ndarray, C_hist: 
     return R.apply(T_imu_lidar.apply(np.asarray(points_l_m, float))) + p
 
 
-def measurement(reg: Registration, p_imu_m: np.ndarray, cfg: LidarNavConfig,
-                P_anchor_pose: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(H (k, 15), z (k,), R (k, k)) of the registration's observed directions (module docstring, 3.)."""
-    A = np.zeros((6, 15))
+def frame_motion(p_imu_m: np.ndarray, centre_m: np.ndarray, tau_s: float) -> np.ndarray:
+    """A (6, 9): [δp, δv, ψ] of an epoch -> the rigid correction [δt, δθ] about `centre_m` that its
+    frame's points need (module docstring, 3.; τ̄ = `tau_s`)."""
+    A = np.zeros((6, 9))
     A[0:3, 0:3] = np.eye(3)
-    A[0:3, 6:9] = _skew(np.asarray(p_imu_m, float) - reg.centre_m)
+    A[0:3, 3:6] = -float(tau_s) * np.eye(3)
+    A[0:3, 6:9] = _skew(np.asarray(p_imu_m, float) - np.asarray(centre_m, float))
     A[3:6, 6:9] = np.eye(3)
+    return A
+
+
+def relative_measurement(reg: Registration, p_imu_m: np.ndarray, tau_s: float, clones: list[tuple[np.ndarray, float]],
+                         cfg: LidarNavConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(H (k, 15 + 9 n), z (k,), R (k, k)) of a registration onto a map of n cloned frames (their
+    (p_imu, τ̄) in the clones' order, matching the target labels): module docstring, 3., `clone`."""
+    U, S = translation_projection(reg, cfg) if cfg.feed == "translation" else reg.observed_projection()
+    D = np.diag([1.0, 1.0, 1.0, reg.scale_m, reg.scale_m, reg.scale_m])
+    Di = np.linalg.inv(D)
+    Vo = reg.eigenvectors[:, reg.observed]
+    lam = reg.eigenvalues[reg.observed]
+    # the registration's solution in the scaled parameters: x̂ = P_o x_now - Σ_j M_j x_j (P_o = V_o V_oᵀ,
+    # M_j = V_o Λ_o⁻¹ V_oᵀ Hs_j), and z = Uᵀ D⁻¹ x̂ (for U = D V_o: z = V_oᵀ x̂)
+    Wt = U.T @ Di  # (k, 6)
+    H = np.zeros((U.shape[1], 15 + 9 * len(clones)))
+    H[:, :9] = Wt @ (Vo @ Vo.T) @ D @ frame_motion(p_imu_m, reg.centre_m, tau_s)
+    for j, (p_j, tau_j) in enumerate(clones):
+        Hs_j = reg.label_information[j] if j < len(reg.label_information) else np.zeros((6, 6))
+        M_j = Vo @ ((Vo.T @ Hs_j) / lam[:, None])
+        H[:, 15 + 9 * j:15 + 9 * (j + 1)] = -Wt @ M_j @ D @ frame_motion(p_j, reg.centre_m, tau_j)
+    z = U.T @ reg.delta
+    R = cfg.covariance_inflation * np.diag(S)
+    return H, z, R
+
+
+def measurement(reg: Registration, p_imu_m: np.ndarray, cfg: LidarNavConfig,
+                P_anchor_pose: np.ndarray | None, tau_s: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(H (k, 15), z (k,), R (k, k)) of the registration's observed directions as a measurement of the
+    current error alone (module docstring, 3.: `lidar_trn`, or `absolute`)."""
+    A = np.zeros((6, 15))
+    A[:, :9] = frame_motion(p_imu_m, reg.centre_m, tau_s)
     if cfg.feed == "translation":
         U, S = translation_projection(reg, cfg)
     else:
@@ -137,22 +182,50 @@ class _LidarAid:
         self.next = 0
         self.map: list[np.ndarray] = []
         self.P_anchor: np.ndarray | None = None
+        self.cloning = reference is None and cfg.relative_model == "clone"
+        # navigate() keeps this many cloned epochs (one per map frame); 0: no cloning
+        self.max_clones = cfg.map_frames if self.cloning else 0
+        self.kept: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # clone key -> (prior-placed points, τ per point)
 
     def times(self) -> np.ndarray:
         return np.array([self.t_s[idx].max() for _, idx in self.frames])
 
-    def __call__(self, t_now, t_hist, C_hist, p_hist, P):
+    def _cloned_map(self, clones) -> tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, float]]]:
+        """The map frames placed with their clones' current estimates: points, labels, (p_imu, τ̄) per clone."""
+        pts, lab, info = [], [], []
+        for j, cl in enumerate(clones):
+            q0, tau = self.kept[cl.key]
+            q = (q0 - cl.p0) @ (cl.C @ cl.C0.T).T + cl.p - np.outer(tau, cl.v - cl.v0)
+            pts.append(q)
+            lab.append(np.full(len(q), j))
+            info.append((cl.p, float(tau.mean())))
+        self.kept = {cl.key: self.kept[cl.key] for cl in clones}
+        return np.vstack(pts), np.concatenate(lab), info
+
+    def __call__(self, t_now, t_hist, C_hist, p_hist, P, clones=()):
+        key = self.next
         number, idx = self.frames[self.next]
         self.next += 1
         cfg = self.cfg
-        pts = deskew(self.t_s[idx], self.points_l_m[idx], t_hist, C_hist, p_hist, self.T_imu_lidar)
-        pts = pts[np.all(np.isfinite(pts), axis=1)]
-        base = dict(frame=number, t_s=float(self.t_s[idx].max()), n_returns=len(idx))
-        if self.reference is None and not self.map:
-            self.map.append(pts)
-            self.P_anchor = P[np.ix_(_POSE, _POSE)].copy()
-            return None, None, None, FrameFix(**base, reason="first frame: starts the map")
-        target = self.reference if self.reference is not None else make_target(np.vstack(self.map), cfg.registration)
+        t_f = self.t_s[idx]
+        pts = deskew(t_f, self.points_l_m[idx], t_hist, C_hist, p_hist, self.T_imu_lidar)
+        good = np.all(np.isfinite(pts), axis=1)
+        pts, tau = pts[good], float(t_now) - t_f[good]
+        tau_mean = float(tau.mean()) if len(tau) else 0.0
+        base = dict(frame=number, t_s=float(t_f.max()), n_returns=len(idx))
+        first = dict(frame=number, t_s=float(t_f.max()), n_returns=len(idx), reason="first frame: starts the map")
+        if self.cloning:
+            if not clones:
+                self.kept[key] = (pts, tau)
+                return None, None, None, FrameFix(**first), True
+            m_pts, m_lab, m_info = self._cloned_map(clones)
+            target = make_target(m_pts, cfg.registration, m_lab)
+        else:
+            if self.reference is None and not self.map:
+                self.map.append(pts)
+                self.P_anchor = P[np.ix_(_POSE, _POSE)].copy()
+                return None, None, None, FrameFix(**first)
+            target = self.reference if self.reference is not None else make_target(np.vstack(self.map), cfg.registration)
         reg = register(pts, target, cfg.registration)
         fix = dict(base, n_pairs=reg.n_pairs, rms_m=reg.rms_m, sigma_m=reg.sigma_m, iterations=reg.iterations,
                    converged=reg.converged, eigenvalues_per_m2=reg.eigenvalues, weakest=reg.weakest_direction,
@@ -160,19 +233,23 @@ class _LidarAid:
         if not reg.converged or reg.n_observed == 0:
             why = "no direction observed" if reg.converged else (
                 f"registration did not converge ({reg.n_pairs} pairs, {reg.iterations} iterations)")
-            return None, None, None, FrameFix(**fix, reason=why)
-        anchor = self.P_anchor if (cfg.anchor_covariance and self.reference is None) else None
-        H, z, R = measurement(reg, p_hist[-1], cfg, anchor)
+            return None, None, None, FrameFix(**fix, reason=why), False
+        if self.cloning:
+            self.kept[key] = (pts, tau)
+            H, z, R = relative_measurement(reg, p_hist[-1], tau_mean, m_info, cfg)
+        else:
+            anchor = self.P_anchor if (cfg.anchor_covariance and self.reference is None) else None
+            H, z, R = measurement(reg, p_hist[-1], cfg, anchor, tau_mean)
+            if self.reference is None:
+                self._add_to_map(reg.apply(pts))
         if len(z) == 0:
-            self._add_to_map(reg.apply(pts))
-            return None, None, None, FrameFix(**fix, reason="no translation direction observed")
+            return None, None, None, FrameFix(**fix, reason="no translation direction observed"), self.cloning
         S = H @ P @ H.T + R
         chi2 = float(z @ np.linalg.solve(S, z)) / len(z)
-        self._add_to_map(reg.apply(pts))
         if chi2 > cfg.innovation_gate:
-            return None, None, None, FrameFix(**fix, chi2_per_dof=chi2,
-                                              reason=f"innovation {chi2:.1f} per direction > gate {cfg.innovation_gate}")
-        return H, z, R, FrameFix(**fix, chi2_per_dof=chi2, fed=True)
+            return None, None, None, FrameFix(**fix, chi2_per_dof=chi2, reason=(
+                f"innovation {chi2:.1f} per direction > gate {cfg.innovation_gate}")), self.cloning
+        return H, z, R, FrameFix(**fix, chi2_per_dof=chi2, fed=True), self.cloning
 
     def _add_to_map(self, pts: np.ndarray) -> None:
         self.map.append(pts)

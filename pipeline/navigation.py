@@ -17,6 +17,18 @@ each of `aid_times` with the propagated history so far (R_mrf_imu, IMU position 
 covariance, and returns (H, z, R, diagnostics) — a linear measurement z = H δx + ν, ν ~ N(0, R), of
 the error state — or (None, None, None, diagnostics); the LIDAR-aided filter (pipeline/lidar_nav.py)
 is such a source. Updates use the Joseph form.
+
+Stochastic cloning (Roumeliotis & Burdick, "Stochastic cloning: a generalized framework for
+processing relative state measurements", ICRA 2002; the sliding window of Mourikis & Roumeliotis'
+MSCKF, ICRA 2007): a source with `max_clones` > 0 is called as `aid(t_now, t_hist, C_hist, p_hist, P,
+clones)` and may return a fifth value, True, to have the filter clone the pose-and-velocity error
+[δp, δv, ψ] of that epoch (after its update) into the state. The state is then the 15 error states
+followed by 9 per clone (oldest first, at most `max_clones`, the oldest dropped); a clone is constant
+(Φ = I, no process noise) but keeps its cross-covariance with the current error, so a measurement of
+the DIFFERENCE between the current pose and a past one (a scan-to-map registration) is H = [H_now,
+H_clone...] over the augmented state, and corrects the past epoch's estimate too. `clones` is a tuple of
+`Clone` (its key, epoch, the current estimate p, v, C of that epoch and the prior estimate p0, v0, C0
+it was cloned from), the order of the augmented state.
 """
 from __future__ import annotations
 
@@ -48,6 +60,24 @@ class NavResult:
     aiding: tuple = ()  # the aiding source's diagnostics, one per aid time handled
 
 
+@dataclass(frozen=True)
+class Clone:
+    """A cloned epoch: its estimate now (p, v, C: corrected by every update since) and the prior estimate
+    it was cloned from (p0, v0, C0: the propagated state at that epoch before its own update)."""
+
+    key: int
+    t: float
+    p: np.ndarray
+    v: np.ndarray
+    C: np.ndarray
+    p0: np.ndarray
+    v0: np.ndarray
+    C0: np.ndarray
+
+
+N_CLONE = 9  # δp, δv, ψ of a cloned epoch
+
+
 def _skew(a: np.ndarray) -> np.ndarray:
     return np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0.0]])
 
@@ -63,6 +93,17 @@ def _kalman_update(P: np.ndarray, H: np.ndarray, z: np.ndarray, R: np.ndarray) -
     dx = K @ z
     IKH = np.eye(P.shape[0]) - K @ H
     return dx, IKH @ P @ IKH.T + K @ R @ K.T
+
+
+def _add_clone(P: np.ndarray) -> np.ndarray:
+    """The covariance with a clone of the current [δp, δv, ψ] (the first 9 error states) appended."""
+    n = P.shape[0]
+    out = np.empty((n + N_CLONE, n + N_CLONE))
+    out[:n, :n] = P
+    out[:n, n:] = P[:, :N_CLONE]
+    out[n:, :n] = P[:N_CLONE, :]
+    out[n:, n:] = P[:N_CLONE, :N_CLONE]
+    return out
 
 
 def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Pose, v0_m_s: np.ndarray,
@@ -109,6 +150,8 @@ def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Po
     aid_times = np.sort(np.asarray([] if aid is None or aid_times is None else aid_times, float))
     next_aid = 0
     aid_diag = []
+    max_clones = int(getattr(aid, "max_clones", 0) or 0)
+    clones: list[Clone] = []
     for k0 in range(0, N, step):
         k1 = min(N, k0 + step)
         C_start = C
@@ -134,20 +177,29 @@ def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Po
         Q[6:9, 6:9] = q_arw * h * I3
         Q[9:12, 9:12] = q_bg * h * I3
         Q[12:15, 12:15] = q_ba * h * I3
-        P = Phi @ P @ Phi.T + Q
+        P[:15, :15] = Phi @ P[:15, :15] @ Phi.T + Q
+        if clones:  # a clone is constant: only its correlation with the current error propagates
+            P[:15, 15:] = Phi @ P[:15, 15:]
+            P[15:, :15] = P[:15, 15:].T
         updates = []
         # zero-velocity update while the sled stands still
         if cfg.stationary_until_s is not None and t[k1 - 1] < cfg.stationary_until_s:
-            H = np.zeros((3, 15))
+            H = np.zeros((3, P.shape[0]))
             H[:, 3:6] = I3
             updates.append((H, -v, cfg.zupt_sigma_m_s ** 2 * I3))
         Cs[k0:k1], vs[k0:k1], ps[k0:k1] = Ck, vk, pk
+        clone_keys = []
         while next_aid < len(aid_times) and aid_times[next_aid] <= t[k1 - 1]:
-            H, z, R, diag = aid(t[k1 - 1], t[:k1], Cs[:k1], ps[:k1], P)
+            out = (aid(t[k1 - 1], t[:k1], Cs[:k1], ps[:k1], P, tuple(clones)) if max_clones
+                   else aid(t[k1 - 1], t[:k1], Cs[:k1], ps[:k1], P))
+            H, z, R, diag = out[:4]
             aid_diag.append(diag)
+            if max_clones and len(out) > 4 and out[4]:
+                clone_keys.append(next_aid)
             next_aid += 1
             if H is not None:
                 updates.append((H, z, R))
+        prior = (p.copy(), v.copy(), C.copy())
         for H, z, R in updates:
             dx, P = _kalman_update(P, H, z, R)
             p = p + dx[0:3]
@@ -155,9 +207,19 @@ def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Po
             C = Rotation.from_rotvec(dx[6:9]).as_matrix() @ C
             bg = bg + dx[9:12]
             ba = ba + dx[12:15]
+            for i, cl in enumerate(clones):  # a past epoch's estimate corrected by the relative measurement
+                d = dx[15 + N_CLONE * i:15 + N_CLONE * (i + 1)]
+                clones[i] = Clone(cl.key, cl.t, cl.p + d[0:3], cl.v + d[3:6],
+                                  Rotation.from_rotvec(d[6:9]).as_matrix() @ cl.C, cl.p0, cl.v0, cl.C0)
         if updates:
             Cs[k1 - 1], vs[k1 - 1], ps[k1 - 1] = C, v, p
-        sig.append(np.sqrt(np.diag(P)))
+        for key in clone_keys[-1:]:  # clone this epoch's [δp, δv, ψ] (after its update)
+            P = _add_clone(P)
+            clones.append(Clone(key, float(t[k1 - 1]), p.copy(), v.copy(), C.copy(), *prior))
+            while len(clones) > max_clones:
+                clones.pop(0)
+                P = np.delete(np.delete(P, np.s_[15:15 + N_CLONE], axis=0), np.s_[15:15 + N_CLONE], axis=1)
+        sig.append(np.sqrt(np.diag(P)[:15]))
         sig_t.append(t[k1 - 1])
     # output decimation
     out_step = max(1, int(round(1.0 / (cfg.output_rate_hz * np.median(dt)))))

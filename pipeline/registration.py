@@ -25,7 +25,7 @@ vectorised over points; the loop is over the Gauss-Newton iterations only.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -44,6 +44,9 @@ class Target:
     normals: np.ndarray  # (M, 3)
     planarity: np.ndarray  # (M,) 1 - λ_min / λ_mid of the neighbourhood (1: flat)
     tree: cKDTree
+    # optional (M,) int: which map frame each point comes from (0..n-1); the registration then reports the
+    # information each frame contributes (Registration.label_information)
+    labels: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -67,6 +70,9 @@ class Registration:
     sigma_m: float
     iterations: int
     converged: bool
+    # (n_labels, 6, 6): the scaled information (x = [δt, L δθ]) of the pairs with each labelled target
+    # part at the last iteration (they sum to the total); empty without target labels
+    label_information: np.ndarray = field(default_factory=lambda: np.zeros((0, 6, 6)))
 
     @property
     def rotation(self) -> Rotation:
@@ -110,11 +116,11 @@ def estimate_normals(points_m: np.ndarray, k: int, tree: cKDTree | None = None) 
     return normals, planarity
 
 
-def make_target(points_m: np.ndarray, cfg: RegistrationConfig) -> Target:
+def make_target(points_m: np.ndarray, cfg: RegistrationConfig, labels: np.ndarray | None = None) -> Target:
     P = np.ascontiguousarray(points_m, float)
     tree = cKDTree(P)
     n, planarity = estimate_normals(P, cfg.normal_neighbours, tree)
-    return Target(P, n, planarity, tree)
+    return Target(P, n, planarity, tree, None if labels is None else np.asarray(labels, np.int64))
 
 
 def model_target(points_m: np.ndarray, normals: np.ndarray) -> Target:
@@ -145,6 +151,8 @@ def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig) -> R
     lam, V = np.zeros(6), np.eye(6)
     obs = np.zeros(6, bool)
     n_pairs, rms, sigma, it, converged = 0, float("nan"), float("nan"), 0, False
+    n_lab = 0 if target.labels is None or not len(target.labels) else int(target.labels.max()) + 1
+    by_label = np.zeros((n_lab if target.labels is not None else 0, 6, 6))
     gate = cfg.max_correspondence_m  # on the point-to-plane residual; shrinks to gate_sigmas σ
     good = cfg.planarity_min
     prev = None
@@ -172,6 +180,9 @@ def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig) -> R
         sigma = max(float(np.sqrt(np.sum(w * r * r) / max(np.sum(w) - 6, 1))), cfg.range_sigma_m)
         rms = float(np.sqrt(np.mean(r * r)))  # of the pairs used
         H = A / sigma ** 2
+        if target.labels is not None:
+            lab = target.labels[j[ok]]
+            by_label = np.stack([Jw[lab == m].T @ J[lab == m] for m in range(int(target.labels.max()) + 1)]) / sigma ** 2
         lam, V = np.linalg.eigh(H)
         obs = observed_directions(lam, cfg)
         Vo = V[:, obs]
@@ -191,4 +202,4 @@ def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig) -> R
     delta = np.concatenate([t_tot, rotvec])
     D = np.diag([1.0, 1.0, 1.0, L, L, L])
     info = D @ H @ D  # x = D delta
-    return Registration(delta, c, L, info, lam, V, obs, len(S0), n_pairs, rms, sigma, it, converged)
+    return Registration(delta, c, L, info, lam, V, obs, len(S0), n_pairs, rms, sigma, it, converged, by_label)

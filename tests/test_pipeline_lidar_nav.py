@@ -177,14 +177,85 @@ def _run(imu, lidar, dv_bias=np.zeros(3), reference=None, **lcfg):
                        tl, fl, pl, nav_cfg, cfg, reference)
 
 
-def test_noise_free_imu_and_lidar_stay_on_the_exact_trajectory(imu, lidar):
-    res = _run(imu, lidar)
+@pytest.mark.parametrize("model_name", ["clone", "absolute"])
+def test_noise_free_imu_and_lidar_stay_on_the_exact_trajectory(imu, lidar, model_name):
+    res = _run(imu, lidar, relative_model=model_name)
     assert sum(f.fed for f in res.frames) >= 3
     pos, att = _window_errors(res.nav, 8.6, 10.6)
-    # bound: the noise-free IMU alone is within 2 mm (test_pipeline_navigation); the registration of
-    # 0.5 m-spaced samples against PCA normals adds at most a few mm, fed with inflated covariance
-    assert pos.max() < 0.01, pos.max()
+    # bounds: the noise-free IMU alone is within 2 mm (test_pipeline_navigation). The registration of
+    # 0.4-0.6 m-spaced samples against PCA normals errs by up to ε = 15 mm between frames
+    # (test_noise_free_scan_to_scan_relative_pose). Fed as what it is, a relative pose over Δt = 0.5 s,
+    # that is a velocity error up to ε/Δt = 3 cm/s, i.e. ε + ε/Δt·1.5 s ≈ 6 cm by the end of the window;
+    # fed as an absolute pose with the map's start covariance added ("absolute"), the filter gives it
+    # little weight and the error stays at the few-mm level of a single registration
+    bound = 0.06 if model_name == "clone" else 0.01
+    assert pos.max() < bound, pos.max()
     assert att.max() < 5e-5, att.max()
+
+
+def test_relative_pose_measurement_with_cloning_converges_to_exact(imu):
+    """The measurement model alone (no registration): an exact measurement of the pose DIFFERENCE
+    between each update epoch and the previous one (the cloned state), every 0.5 s, on an IMU with a
+    300 ug along-track and 200 ug vertical accelerometer bias. The position error the bias has built by
+    the first epoch (½ b t² ≈ 0.11 m at 8.6 s) is not observed by a relative measurement directly, but it
+    is correlated with the bias, which the differences observe: the filter's estimate converges to the
+    exact trajectory (≤ 5 mm after the last update, the bias to 10 ug), while feeding the same difference
+    as an absolute measurement of the current error leaves the error of the first epoch (> 5 cm)."""
+    from hdtsim.pipeline.navigation import _skew
+    t, dth, dv, T_em = imu
+    bias = np.array([0.0, 200e-6, 300e-6]) * 9.80665
+    p0, R0 = motion(np.array([t[0] - 1 / 400]))
+    # the filter told the truth: an exact start and a noise-free IMU whose only error is a constant bias
+    # (with the LN-200's bias instability and random walks as process noise, four differences pin the bias
+    # only to ~10 ug and the error stays at ~6 mm)
+    cfg = NavigationConfig(stationary_until_s=None, initial_position_sigma_m=1e-3, initial_velocity_sigma_m_s=1e-4,
+                           initial_attitude_sigma_mrad=1e-3, accel_bias_ug=300.0, accel_bias_instability_ug=1e-3,
+                           gyro_bias_instability_deg_per_h=1e-4, accel_vrw_ug_per_sqrt_hz=1e-3,
+                           gyro_arw_deg_per_sqrt_h=1e-4)
+
+    def errors(t_s, p_est, C_est):
+        p_true, R_true = motion(np.array([t_s]))
+        return p_true[0] - p_est, (R_true * Rotation.from_matrix(C_est).inv()).as_rotvec()[0]
+
+    class ExactRelative:
+        max_clones = 1
+
+        def __init__(self, cloned: bool):
+            self.cloned = cloned
+            self.prev = None
+
+        def __call__(self, t_now, t_hist, C_hist, p_hist, P, clones=()):
+            dp, psi = errors(t_now, p_hist[-1], C_hist[-1])
+            c = p_hist[-1]
+            if not clones:
+                self.prev = (dp, psi)
+                return None, None, None, None, True
+            cl = clones[-1]
+            dpc, psic = errors(cl.t, cl.p, cl.C) if self.cloned else self.prev
+            z = np.concatenate([dp + _skew(p_hist[-1] - c) @ psi - dpc - _skew(cl.p - c) @ psic, psi - psic])
+            H = np.zeros((6, P.shape[0]))
+            H[0:3, 0:3], H[0:3, 6:9], H[3:6, 6:9] = np.eye(3), _skew(p_hist[-1] - c), np.eye(3)
+            if self.cloned:
+                H[0:3, 15:18], H[0:3, 21:24], H[3:6, 21:24] = -np.eye(3), -_skew(cl.p - c), -np.eye(3)
+            self.prev = (dp, psi)
+            return H, z, np.diag([1e-12] * 3 + [1e-14] * 3), None, True
+
+    aid_t = np.arange(8.6, 10.61, 0.5)
+    nav = navigate(t, dth, dv + bias / 400, Pose(R0[0], p0[0]), np.zeros(3), T_em, cfg, aid=ExactRelative(True),
+                   aid_times=aid_t)
+    absolute = navigate(t, dth, dv + bias / 400, Pose(R0[0], p0[0]), np.zeros(3), T_em, cfg,
+                        aid=ExactRelative(False), aid_times=aid_t)
+    imu_only = navigate(t, dth, dv + bias / 400, Pose(R0[0], p0[0]), np.zeros(3), T_em, cfg)
+    e_c, _ = _window_errors(nav, 10.15, 12.0)
+    e_a, _ = _window_errors(absolute, 10.15, 12.0)
+    e_i, _ = _window_errors(imu_only, 10.15, 12.0)
+    assert e_i.min() > 0.15  # the bias matters
+    assert e_c.max() < 5e-3, e_c.max()
+    assert e_a.min() > 0.05, e_a.min()
+    # the IMU frame is the motion's frame here: the bias estimate in the IMU frame
+    b_est = nav.accel_bias_m_s2
+    R_end = motion(np.array([t[-1]]))[1][0]
+    np.testing.assert_allclose(R_end.apply(b_est), R_end.apply(bias), atol=10e-6 * 9.80665)
 
 
 @pytest.mark.parametrize("mode", ["lidar_aided", "lidar_trn"])

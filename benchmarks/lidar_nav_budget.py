@@ -1,0 +1,178 @@
+"""Error budget of the LIDAR-aided flight trajectory (issue 18): which error source limits `lidar_aided`.
+
+Runs chain.lidar_navigation on one run's recordings with the error sources switched on one at a time
+and grades each result against the exact trajectory (truth/, which is why this is a benchmark and not
+part of the pipeline) over the measurement window: position RMS / max (and per MRF axis: x lateral,
+y up, z along track), attitude RMS, frames fed.
+
+    python benchmarks/lidar_nav_budget.py RUN NF [--only name,name]
+
+RUN: an hdt1b run (`hdtsim run hdt1b --seed 1 --stages target,simulate,scan --out RUN`); NF: the same seed
+with the IMU errors and LIDAR noise off (`... --set instruments.imu.errors_on=false --set lidar.noise=false
+--out NF`): its IMU record is then the exact increments and its LIDAR returns noise-free, on the same
+trajectory and target (checked: the two exact trajectories must agree). The switches:
+  imu     meas | exact      the IMU record (errors on, or the exact increments of NF)
+  lidar   meas | nf         the LIDAR returns (with range noise, or NF's noise-free ones)
+  start   survey | exact    the start pose: the sled survey (with its errors) or the exact rest pose
+  align   meas | exact      the bench alignment of IMU and LIDAR: sensors/ (measured) or truth/ (exact)
+  deskew  filter | exact    the frame's shape: deskewed with the filter's prediction, or with the exact
+                            motion moved rigidly onto the filter's pose at the update epoch (so only
+                            the within-frame distortion is removed)
+and any pipeline override (--set-like dotted keys of PipelineConfig's lidar_nav / navigation).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from hdtsim.core.frames import Pose  # noqa: E402
+from hdtsim.core.rundir import RunDir  # noqa: E402
+from hdtsim.core.sensors import read_alignment  # noqa: E402
+from hdtsim.pipeline import chain  # noqa: E402
+from hdtsim.pipeline import io as pio  # noqa: E402
+from hdtsim.pipeline import lidar_nav  # noqa: E402
+from hdtsim.pipeline.config import PipelineConfig  # noqa: E402
+from hdtsim.validation.validate import _events, _exact_trajectory  # noqa: E402
+
+# (name, switches, pipeline overrides): each row switches on one source, or changes one method choice
+VARIANTS = [
+    ("a: exact prediction, noise-free LIDAR", dict(imu="exact", lidar="nf", start="exact", align="exact"), {}),
+    ("a + LIDAR range noise", dict(imu="exact", lidar="meas", start="exact", align="exact"), {}),
+    ("a + start pose from the sled survey", dict(imu="exact", lidar="nf", start="survey", align="exact"), {}),
+    ("a + measured alignment", dict(imu="exact", lidar="nf", start="exact", align="meas"), {}),
+    ("b: noise-free IMU (survey, alignment, LIDAR noise on)", dict(imu="exact", lidar="meas"), {}),
+    ("a + IMU errors", dict(imu="meas", lidar="nf", start="exact", align="exact"), {}),
+    ("a + IMU errors, exact deskew", dict(imu="meas", lidar="nf", start="exact", align="exact", deskew="exact"), {}),
+    ("all sources (the hdt1b case)", dict(imu="meas", lidar="meas"), {}),
+    ("all, exact deskew", dict(imu="meas", lidar="meas", deskew="exact"), {}),
+    ("all, relative pose fed as absolute (+anchor cov.)", dict(imu="meas", lidar="meas"),
+     {"lidar_nav.relative_model": "absolute"}),
+    ("all, translation only fed (rotation marginalised)", dict(imu="meas", lidar="meas"), {"lidar_nav.feed": "translation"}),
+    ("all, map of 1 frame", dict(imu="meas", lidar="meas"), {"lidar_nav.map_frames": 1}),
+    ("all, map of 5 frames", dict(imu="meas", lidar="meas"), {"lidar_nav.map_frames": 5}),
+    ("all, covariance inflation 10", dict(imu="meas", lidar="meas"), {"lidar_nav.covariance_inflation": 10.0}),
+    ("all, covariance inflation 1000", dict(imu="meas", lidar="meas"), {"lidar_nav.covariance_inflation": 1000.0}),
+    ("all, no degeneracy handling (all 6 fed)", dict(imu="meas", lidar="meas"),
+     {"lidar_nav.registration.min_eigen_ratio": 1e-12, "lidar_nav.registration.max_sigma_m": 100.0}),
+    ("all, accel bias instability x10 in the filter", dict(imu="meas", lidar="meas"),
+     {"navigation.accel_bias_instability_ug": 500.0}),
+]
+
+
+def _cfg(over: dict) -> PipelineConfig:
+    tree: dict = {}
+    for k, v in over.items():
+        d = tree
+        *head, last = k.split(".")
+        for h in head:
+            d = d.setdefault(h, {})
+        d[last] = v
+    return PipelineConfig(**tree)
+
+
+def _window_errors(traj, exact, t0: float, t1: float):
+    t = traj.t[(traj.t >= t0) & (traj.t < t1)]
+    dp = traj.position_at(t) - exact.position_at(t)
+    da = (exact.rotation_at(t).inv() * traj.rotation_at(t)).magnitude()
+    return dp, da
+
+
+def load(root: str):
+    run = RunDir(root)
+    return SimpleNamespace(run=run, imu=pio.read_imu(run), lidar=pio.read_lidar(run), survey=pio.read_survey(run),
+                           sled=pio.read_run_sled_survey(run), align=pio.read_measured_alignment(run),
+                           align_exact=read_alignment(run.truth / "alignment.json"), exact=_exact_trajectory(run),
+                           events=_events(run))
+
+
+def run_variant(R, NF, sw: dict, over: dict):
+    cfg = _cfg(over)
+    imu = R.imu if sw.get("imu", "meas") == "meas" else NF.imu
+    lid = R.lidar if sw.get("lidar", "meas") == "meas" else NF.lidar
+    align = R.align if sw.get("align", "meas") == "meas" else R.align_exact
+    sled = R.sled
+    if sw.get("start", "survey") == "exact":
+        t0 = float(imu[0][0] - (imu[0][1] - imu[0][0]))
+        sled = SimpleNamespace(T_mrf_bench=Pose(R.exact.rotation_at(np.array([t0]))[0],
+                                                R.exact.position_at(np.array([t0]))[0]))
+    saved = lidar_nav.deskew
+    if sw.get("deskew", "filter") == "exact":
+        T_imu_lidar_x = R.align_exact.poses["imu"].inverse() @ R.align_exact.poses["lidar"]
+        T_bench_imu_x = R.align_exact.poses["imu"]
+
+        def exact_shape(t_s, points_l_m, t_hist, C_hist, p_hist, T_imu_lidar):
+            # the exact IMU poses at the fire times and at the epoch; the frame moved rigidly onto the
+            # filter's epoch pose
+            te = np.array([t_hist[-1]])
+            tt = np.asarray(t_s, float)
+            Rb, pb = R.exact.rotation_at(tt), R.exact.position_at(tt)
+            Ri = Rb * T_bench_imu_x.rotation
+            pi = Rb.apply(np.tile(T_bench_imu_x.translation_m, (len(tt), 1))) + pb
+            exact_pts = Ri.apply(T_imu_lidar_x.apply(np.asarray(points_l_m, float))) + pi
+            Rbe, pbe = R.exact.rotation_at(te), R.exact.position_at(te)
+            Rie = (Rbe * T_bench_imu_x.rotation)[0]
+            pie = Rbe.apply(T_bench_imu_x.translation_m[None])[0] + pbe[0]
+            Rf = Rotation.from_matrix(C_hist[-1])
+            return Rf.apply(Rie.inv().apply(exact_pts - pie)) + p_hist[-1]
+        lidar_nav.deskew = exact_shape
+    try:
+        t_c = time.process_time()
+        out, traj = chain.lidar_navigation("lidar_aided", *imu, lid, R.survey, sled, align, cfg)
+        cpu = time.process_time() - t_c
+    finally:
+        lidar_nav.deskew = saved
+    _, flight = chain.flight(*imu, sled, align, cfg)
+    ev = R.events
+    w = (ev["window_start"], ev["window_end"])
+    dp, da = _window_errors(traj, R.exact, *w)
+    fp, fa = _window_errors(flight, R.exact, *w)
+    rms = lambda e: float(np.sqrt(np.mean(np.sum(np.atleast_2d(e.T).T ** 2, axis=1))))  # noqa: E731
+    return {"pos_rms_m": rms(dp), "pos_max_m": float(np.linalg.norm(dp, axis=1).max()),
+            "pos_rms_xyz_m": [float(np.sqrt(np.mean(dp[:, i] ** 2))) for i in range(3)],
+            "att_rms_mrad": 1e3 * float(np.sqrt(np.mean(da ** 2))),
+            "flight_pos_rms_m": rms(fp), "flight_pos_rms_xyz_m": [float(np.sqrt(np.mean(fp[:, i] ** 2))) for i in range(3)], "flight_att_rms_mrad": 1e3 * float(np.sqrt(np.mean(fa ** 2))),
+            "fed": int(sum(f.fed for f in out.frames)), "frames": len(out.frames),
+            "chi2_median": float(np.nanmedian([f.chi2_per_dof for f in out.frames if f.fed] or [np.nan])),
+            "cpu_s": cpu}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run")
+    ap.add_argument("nf")
+    ap.add_argument("--only", default=None, help="comma-separated row numbers (0-based)")
+    ap.add_argument("--json", default=None, help="write the rows here")
+    a = ap.parse_args(argv)
+    R, NF = load(a.run), load(a.nf)
+    tt = R.exact.t[(R.exact.t >= R.events["window_start"]) & (R.exact.t < R.events["window_end"])]
+    diff = float(np.abs(R.exact.position_at(tt) - NF.exact.position_at(tt)).max())
+    if diff > 1e-6:
+        print(f"error: the two runs' exact trajectories differ by {diff:.3g} m: not the same seed and scenario")
+        return 2
+    rows = VARIANTS if a.only is None else [VARIANTS[int(i)] for i in a.only.split(",")]
+    out = []
+    print("| source | window pos RMS / max (m) | RMS x / y / z (m) | att RMS (mrad) | IMU-only pos RMS (m) (x / y / z) | gain | fed | χ² med |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name, sw, over in rows:
+        r = run_variant(R, NF, sw, over)
+        out.append(dict(name=name, switches=sw, overrides=over, **r))
+        x, y, z = r["pos_rms_xyz_m"]
+        print(f"| {name} | {r['pos_rms_m']:.3f} / {r['pos_max_m']:.3f} | {x:.3f} / {y:.3f} / {z:.3f} | "
+              f"{r['att_rms_mrad']:.3f} | {r['flight_pos_rms_m']:.3f} ({' / '.join(f'{v:.3f}' for v in r['flight_pos_rms_xyz_m'])}) | {r['flight_pos_rms_m'] / r['pos_rms_m']:.2f}x | "
+              f"{r['fed']}/{r['frames']} | {r['chi2_median']:.2f} |", flush=True)
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
