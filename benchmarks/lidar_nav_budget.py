@@ -63,6 +63,10 @@ VARIANTS = [
     ("all, covariance inflation 1000", dict(imu="meas", lidar="meas"), {"lidar_nav.covariance_inflation": 1000.0}),
     ("all, no degeneracy handling (all 6 fed)", dict(imu="meas", lidar="meas"),
      {"lidar_nav.registration.min_eigen_ratio": 1e-12, "lidar_nav.registration.max_sigma_m": 100.0}),
+    ("all, no accelerometer error-matrix states (15-state filter)", dict(imu="meas", lidar="meas"),
+     {"lidar_nav.accel_matrix_states": False}),
+    ("a + IMU errors, 15-state filter", dict(imu="meas", lidar="nf", start="exact", align="exact"),
+     {"lidar_nav.accel_matrix_states": False}),
     ("all, accel bias instability x10 in the filter", dict(imu="meas", lidar="meas"),
      {"navigation.accel_bias_instability_ug": 500.0}),
 ]

@@ -186,6 +186,11 @@ class NavigationConfig(_Stage):
     initial_position_sigma_m: Annotated[float, Field(ge=0, le=1000)] = 0.01
     initial_velocity_sigma_m_s: Annotated[float, Field(ge=0, le=100)] = 0.001
     initial_attitude_sigma_mrad: Annotated[float, Field(ge=0, le=3200)] = 0.2
+    # the accelerometers' scale factor and axis misalignment (LN-200 datasheet; as the simulated IMU's,
+    # sled/config.py): the prior one-sigma of the 9 error-matrix states that the LIDAR-aided filters add
+    # (lidar_nav.accel_matrix_states; the IMU-alone filter cannot observe them after release and has none)
+    accel_scale_factor_ppm: Annotated[float, Field(ge=0, le=1e5)] = 300.0
+    accel_misalignment_mrad: Annotated[float, Field(ge=0, le=100)] = 0.1
 
 
 class RegistrationConfig(StrictModel):
@@ -236,6 +241,11 @@ class LidarNavConfig(StrictModel):
     # filter state (stochastic cloning); "absolute" -- the earlier model, as a measurement of the current
     # error alone (with anchor_covariance), kept to measure against
     relative_model: Literal["clone", "absolute"] = "clone"
+    # estimate the accelerometers' 3x3 error matrix (scale factor, misalignment; 9 states, prior from
+    # navigation.accel_scale_factor_ppm / accel_misalignment_mrad) in the LIDAR-aided filters. On hdt1b it is
+    # the largest IMU error in the window (300 ppm of the burn's acceleration), but the scan-to-map
+    # differences do not separate it and the window error is not lower (docs/pipeline.md): off by default
+    accel_matrix_states: bool = False
     # relative_model "absolute" only: add the pose covariance of the frame that started the map to every
     # measurement (the map inherits that frame's pose error, which the LIDAR alone cannot observe)
     anchor_covariance: bool = True

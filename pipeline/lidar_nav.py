@@ -110,9 +110,10 @@ def frame_motion(p_imu_m: np.ndarray, centre_m: np.ndarray, tau_s: float) -> np.
 
 
 def relative_measurement(reg: Registration, p_imu_m: np.ndarray, tau_s: float, clones: list[tuple[np.ndarray, float]],
-                         cfg: LidarNavConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(H (k, 15 + 9 n), z (k,), R (k, k)) of a registration onto a map of n cloned frames (their
-    (p_imu, τ̄) in the clones' order, matching the target labels): module docstring, 3., `clone`."""
+                         cfg: LidarNavConfig, n_states: int = 15) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(H (k, n_states + 9 n), z (k,), R (k, k)) of a registration onto a map of n cloned frames (their
+    (p_imu, τ̄) in the clones' order, matching the target labels; the clones follow the `n_states` error
+    states): module docstring, 3., `clone`."""
     U, S = translation_projection(reg, cfg) if cfg.feed == "translation" else reg.observed_projection()
     D = np.diag([1.0, 1.0, 1.0, reg.scale_m, reg.scale_m, reg.scale_m])
     Di = np.linalg.inv(D)
@@ -121,12 +122,12 @@ def relative_measurement(reg: Registration, p_imu_m: np.ndarray, tau_s: float, c
     # the registration's solution in the scaled parameters: x̂ = P_o x_now - Σ_j M_j x_j (P_o = V_o V_oᵀ,
     # M_j = V_o Λ_o⁻¹ V_oᵀ Hs_j), and z = Uᵀ D⁻¹ x̂ (for U = D V_o: z = V_oᵀ x̂)
     Wt = U.T @ Di  # (k, 6)
-    H = np.zeros((U.shape[1], 15 + 9 * len(clones)))
+    H = np.zeros((U.shape[1], n_states + 9 * len(clones)))
     H[:, :9] = Wt @ (Vo @ Vo.T) @ D @ frame_motion(p_imu_m, reg.centre_m, tau_s)
     for j, (p_j, tau_j) in enumerate(clones):
         Hs_j = reg.label_information[j] if j < len(reg.label_information) else np.zeros((6, 6))
         M_j = Vo @ ((Vo.T @ Hs_j) / lam[:, None])
-        H[:, 15 + 9 * j:15 + 9 * (j + 1)] = -Wt @ M_j @ D @ frame_motion(p_j, reg.centre_m, tau_j)
+        H[:, n_states + 9 * j:n_states + 9 * (j + 1)] = -Wt @ M_j @ D @ frame_motion(p_j, reg.centre_m, tau_j)
     z = U.T @ reg.delta
     R = cfg.covariance_inflation * np.diag(S)
     return H, z, R
@@ -236,10 +237,11 @@ class _LidarAid:
             return None, None, None, FrameFix(**fix, reason=why), False
         if self.cloning:
             self.kept[key] = (pts, tau)
-            H, z, R = relative_measurement(reg, p_hist[-1], tau_mean, m_info, cfg)
+            H, z, R = relative_measurement(reg, p_hist[-1], tau_mean, m_info, cfg, P.shape[0] - 9 * len(clones))
         else:
             anchor = self.P_anchor if (cfg.anchor_covariance and self.reference is None) else None
             H, z, R = measurement(reg, p_hist[-1], cfg, anchor, tau_mean)
+            H = np.hstack([H, np.zeros((H.shape[0], P.shape[1] - H.shape[1]))])
             if self.reference is None:
                 self._add_to_map(reg.apply(pts))
         if len(z) == 0:
@@ -316,6 +318,6 @@ def lidar_aided(t_imu: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_i
     frames = [(n, idx) for n, idx in frames if len(idx) >= cfg.min_returns]
     aid = _LidarAid(frames, t_l, P_l, T_bench_imu.inverse() @ T_bench_lidar, cfg, reference)
     nav = navigate(t_imu, dtheta, dvel, T_mrf_imu0, v0_m_s, T_ecef_mrf, nav_cfg, aid=aid,
-                   aid_times=aid.times() if frames else None)
+                   aid_times=aid.times() if frames else None, accel_matrix=cfg.accel_matrix_states)
     fixes = sorted(list(nav.aiding) + few, key=lambda f: f.t_s)
     return LidarAidedResult(nav, tuple(fixes))

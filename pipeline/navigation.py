@@ -26,7 +26,8 @@ clones)` and may return a fifth value, True, to have the filter clone the pose-a
 followed by 9 per clone (oldest first, at most `max_clones`, the oldest dropped); a clone is constant
 (Φ = I, no process noise) but keeps its cross-covariance with the current error, so a measurement of
 the DIFFERENCE between the current pose and a past one (a scan-to-map registration) is H = [H_now,
-H_clone...] over the augmented state, and corrects the past epoch's estimate too. `clones` is a tuple of
+H_clone...] over the augmented state (the clones follow the 15 error states, or the 24 with
+`accel_matrix`: a source finds where as P.shape[0] - 9 len(clones)), and corrects the past epoch's estimate too. `clones` is a tuple of
 `Clone` (its key, epoch, the current estimate p, v, C of that epoch and the prior estimate p0, v0, C0
 it was cloned from), the order of the augmented state.
 """
@@ -108,9 +109,13 @@ def _add_clone(P: np.ndarray) -> np.ndarray:
 
 def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Pose, v0_m_s: np.ndarray,
              T_ecef_mrf: Pose, cfg: NavigationConfig = NavigationConfig(),
-             earth_rate_rad_s: float = EARTH_RATE_RAD_S, aid=None, aid_times=None) -> NavResult:
+             earth_rate_rad_s: float = EARTH_RATE_RAD_S, aid=None, aid_times=None,
+             accel_matrix: bool = False) -> NavResult:
     """Navigate from records ending at times t (the initial state holds at t[0] - Δt[0]); with `aid`
-    and `aid_times`, aided by its measurements (module docstring)."""
+    and `aid_times`, aided by its measurements (module docstring). With `accel_matrix` the error state
+    has 9 more states after the 15: the accelerometers' error matrix E (measured f = (I + E) f_true + b,
+    row-major; prior σ: scale factor on the diagonal, misalignment off it), δv' gains -C (E f_b), and the
+    estimate corrects the increments (dv - Ê dv) before the strapdown."""
     t = np.asarray(t, float)
     dth = np.ascontiguousarray(dtheta, float)
     dv = np.ascontiguousarray(dvel, float)
@@ -129,10 +134,14 @@ def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Po
     tau = cfg.bias_correlation_time_s
     q_bg = 2 * (cfg.gyro_bias_instability_deg_per_h * DEG_PER_H) ** 2 / tau
     q_ba = 2 * (cfg.accel_bias_instability_ug * UG) ** 2 / tau
+    sig_E = np.where(np.eye(3, dtype=bool), cfg.accel_scale_factor_ppm * 1e-6, cfg.accel_misalignment_mrad * 1e-3).ravel()
     P = np.diag(np.concatenate([
         np.full(3, cfg.initial_position_sigma_m ** 2), np.full(3, cfg.initial_velocity_sigma_m_s ** 2),
         np.full(3, (cfg.initial_attitude_sigma_mrad * 1e-3) ** 2),
-        np.full(3, (cfg.gyro_bias_deg_per_h * DEG_PER_H) ** 2), np.full(3, (cfg.accel_bias_ug * UG) ** 2)]))
+        np.full(3, (cfg.gyro_bias_deg_per_h * DEG_PER_H) ** 2), np.full(3, (cfg.accel_bias_ug * UG) ** 2)]
+        + ([sig_E ** 2] if accel_matrix else [])))
+    NE = P.shape[0]  # error states before the clones (15, or 24 with the accelerometer error matrix)
+    E_a = np.zeros((3, 3))
 
     step = max(1, int(round(1.0 / (cfg.filter_rate_hz * np.median(dt)))))
     C = T_mrf_imu0.rotation.as_matrix()
@@ -155,14 +164,15 @@ def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Po
     for k0 in range(0, N, step):
         k1 = min(N, k0 + step)
         C_start = C
-        Ck, vk, pk, fk, pth, pdv = integrate(C, v, p, dth[k0:k1], dv[k0:k1], dt[k0:k1], bg, ba, w_ie,
+        dv_blk = dv[k0:k1] - dv[k0:k1] @ E_a.T if accel_matrix else dv[k0:k1]
+        Ck, vk, pk, fk, pth, pdv = integrate(C, v, p, dth[k0:k1], dv_blk, dt[k0:k1], bg, ba, w_ie,
                                             R_em, t_em, pth, pdv)
         C, v, p = Ck[-1], vk[-1], pk[-1]
         h = float(dt[k0:k1].sum())
         # covariance propagation over the block with the mean specific force and attitude
         fn = fk.mean(axis=0)
         Cm = 0.5 * (C_start + C)
-        F = np.zeros((15, 15))
+        F = np.zeros((NE, NE))
         F[0:3, 3:6] = I3
         F[3:6, 3:6] = -2 * _skew(w_ie)
         F[3:6, 6:9] = -_skew(fn)
@@ -171,16 +181,18 @@ def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Po
         F[6:9, 9:12] = -Cm
         F[9:12, 9:12] = -I3 / tau
         F[12:15, 12:15] = -I3 / tau
-        Phi = np.eye(15) + F * h + F @ F * (h * h / 2)
-        Q = np.zeros((15, 15))
+        if accel_matrix:  # δv' = -C (E f_b), f_b the body specific force
+            F[3:6, 15:24] = -Cm @ np.kron(I3, (Cm.T @ fn)[None, :])
+        Phi = np.eye(NE) + F * h + F @ F * (h * h / 2)
+        Q = np.zeros((NE, NE))
         Q[3:6, 3:6] = q_vrw * h * I3
         Q[6:9, 6:9] = q_arw * h * I3
         Q[9:12, 9:12] = q_bg * h * I3
         Q[12:15, 12:15] = q_ba * h * I3
-        P[:15, :15] = Phi @ P[:15, :15] @ Phi.T + Q
+        P[:NE, :NE] = Phi @ P[:NE, :NE] @ Phi.T + Q
         if clones:  # a clone is constant: only its correlation with the current error propagates
-            P[:15, 15:] = Phi @ P[:15, 15:]
-            P[15:, :15] = P[:15, 15:].T
+            P[:NE, NE:] = Phi @ P[:NE, NE:]
+            P[NE:, :NE] = P[:NE, NE:].T
         updates = []
         # zero-velocity update while the sled stands still
         if cfg.stationary_until_s is not None and t[k1 - 1] < cfg.stationary_until_s:
@@ -207,8 +219,10 @@ def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Po
             C = Rotation.from_rotvec(dx[6:9]).as_matrix() @ C
             bg = bg + dx[9:12]
             ba = ba + dx[12:15]
+            if accel_matrix:
+                E_a = E_a + dx[15:24].reshape(3, 3)
             for i, cl in enumerate(clones):  # a past epoch's estimate corrected by the relative measurement
-                d = dx[15 + N_CLONE * i:15 + N_CLONE * (i + 1)]
+                d = dx[NE + N_CLONE * i:NE + N_CLONE * (i + 1)]
                 clones[i] = Clone(cl.key, cl.t, cl.p + d[0:3], cl.v + d[3:6],
                                   Rotation.from_rotvec(d[6:9]).as_matrix() @ cl.C, cl.p0, cl.v0, cl.C0)
         if updates:
@@ -218,7 +232,7 @@ def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Po
             clones.append(Clone(key, float(t[k1 - 1]), p.copy(), v.copy(), C.copy(), *prior))
             while len(clones) > max_clones:
                 clones.pop(0)
-                P = np.delete(np.delete(P, np.s_[15:15 + N_CLONE], axis=0), np.s_[15:15 + N_CLONE], axis=1)
+                P = np.delete(np.delete(P, np.s_[NE:NE + N_CLONE], axis=0), np.s_[NE:NE + N_CLONE], axis=1)
         sig.append(np.sqrt(np.diag(P)[:15]))
         sig_t.append(t[k1 - 1])
     # output decimation

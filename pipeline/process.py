@@ -321,22 +321,25 @@ def _trajectories(job: _Job, rec: Recordings, tp: TruthPosition | None, digi: Di
                 res.trajectories["truth_truth"] = chain.truth_truth(tp, digi, T_bench_retro, cfg)
             except ValueError as exc:
                 res.skipped["truth_truth"] = str(exc)
+    # sensors/imu.parquet is read once, for the IMU-alone and the LIDAR-aided filters
+    wanted = [n for n in ("flight", "flight_truth", *_LIDAR_NAV) if n in cfg.trajectories]
+    imu = job.read(_IMU, lambda: pio.read_imu(job.run)) if wanted else None
     if "flight" in cfg.trajectories or "flight_truth" in cfg.trajectories:
-        _flight(job, rec, tp)
+        _flight(job, rec, tp, imu)
     for name in _LIDAR_NAV:
         if name in cfg.trajectories:
-            _lidar_nav(job, rec, name)
+            _lidar_nav(job, rec, name, imu)
     with job.timer("write_trajectories"):
         for name, traj in res.trajectories.items():
             job.wrote(pio.write_trajectory(job.run, traj, name))
             job.wrote(pio.write_trajectory_tum(job.run, traj, name))
 
 
-def _flight(job: _Job, rec: Recordings, tp: TruthPosition | None) -> None:
-    """flight (IMU alone) and FLIGHT-TRUTH (its attitude with the LDM position)."""
+def _flight(job: _Job, rec: Recordings, tp: TruthPosition | None, imu) -> None:
+    """flight (IMU alone) and FLIGHT-TRUTH (its attitude with the LDM position); `imu`: sensors/imu.parquet
+    as read (None: absent)."""
     cfg, res = job.cfg, job.res
     T_bench_retro = rec.alignment.poses["retro"]
-    imu = job.read(_IMU, lambda: pio.read_imu(job.run))
     if imu is None:
         for name in ("flight", "flight_truth"):
             if name in cfg.trajectories:
@@ -367,10 +370,10 @@ def _read_lidar(job: _Job) -> dict[str, Any] | None:
     return job.lidar
 
 
-def _lidar_nav(job: _Job, rec: Recordings, name: str) -> None:
-    """lidar_aided / lidar_trn: the IMU filter updated by the LIDAR frames; writes registration_<name>.parquet."""
+def _lidar_nav(job: _Job, rec: Recordings, name: str, imu) -> None:
+    """lidar_aided / lidar_trn: the IMU filter updated by the LIDAR frames; writes registration_<name>.parquet
+    (`imu`: sensors/imu.parquet as read, None: absent)."""
     cfg, res = job.cfg, job.res
-    imu = job.read(_IMU, lambda: pio.read_imu(job.run))
     why = job.missing(_IMU) if imu is None else None
     with job.timer("read_lidar"):
         lidar = _read_lidar(job) if why is None else None
