@@ -2,8 +2,9 @@
 
 With a run directory holding sensors/lidar.parquet and imu.parquet (`hdtsim run hdt1b --out RUN`), every
 frame is deskewed with the IMU-only prediction and registered onto the previous frames (scan-to-map,
-`lidar_aided`) and onto the surveyed model (`lidar_trn`); the per-frame wall time (target build: normals +
-tree; ICP) and iterations are printed, then the whole LIDAR-aided filter is timed:
+`lidar_aided`, the map frames labelled as the stochastic-cloning measurement needs them) and onto the
+surveyed model (`lidar_trn`); the per-frame wall time (target build: normals + tree; ICP) and iterations
+are printed, then the whole LIDAR-aided filter is timed (median of 3, wall and CPU, with the load average):
 
     .venv/bin/python benchmarks/bench_registration.py RUN
 
@@ -14,6 +15,7 @@ libraries").
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -92,8 +94,9 @@ def main(argv: list[str]) -> None:
         tt, ti = [], []
         for k in range(1, len(frames)):
             t0 = time.perf_counter()
+            m = frames[max(0, k - cfg.lidar_nav.map_frames):k]  # the map frames, labelled as the clone model does
             tg = target_of if target_of is not None else make_target(
-                np.vstack(frames[max(0, k - cfg.lidar_nav.map_frames):k]), rc)
+                np.vstack(m), rc, np.concatenate([np.full(len(f), j) for j, f in enumerate(m)]))
             t1 = time.perf_counter()
             reg = register(frames[k], tg, rc)
             t2 = time.perf_counter()
@@ -109,10 +112,15 @@ def main(argv: list[str]) -> None:
         t_imu, dth, dv = pio.read_imu(run)
         lid = pio.read_lidar(run)
         ss, al, sv = pio.read_run_sled_survey(run), pio.read_measured_alignment(run), pio.read_survey(run)
+        print(f"load average {os.getloadavg()[0]:.1f} (2 cores); the whole filter, median of 3:")
         for name in ("lidar_aided", "lidar_trn"):
-            t0 = time.perf_counter()
-            chain.lidar_navigation(name, t_imu, dth, dv, lid, sv, ss, al, cfg)
-            print(f"{name} whole filter: {time.perf_counter() - t0:.2f} s")
+            wall, cpu = [], []
+            for _ in range(3):
+                t0, c0 = time.perf_counter(), time.process_time()
+                chain.lidar_navigation(name, t_imu, dth, dv, lid, sv, ss, al, cfg)
+                wall.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
+            print(f"{name} whole filter: {np.median(wall):.2f} s wall, {np.median(cpu):.2f} s CPU")
 
 
 if __name__ == "__main__":

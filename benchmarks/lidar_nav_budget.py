@@ -59,6 +59,7 @@ VARIANTS = [
     ("all, translation only fed (rotation marginalised)", dict(imu="meas", lidar="meas"), {"lidar_nav.feed": "translation"}),
     ("all, map of 1 frame", dict(imu="meas", lidar="meas"), {"lidar_nav.map_frames": 1}),
     ("all, map of 5 frames", dict(imu="meas", lidar="meas"), {"lidar_nav.map_frames": 5}),
+    ("all, map of every frame (11)", dict(imu="meas", lidar="meas"), {"lidar_nav.map_frames": 11}),
     ("all, covariance inflation 10", dict(imu="meas", lidar="meas"), {"lidar_nav.covariance_inflation": 10.0}),
     ("all, covariance inflation 1000", dict(imu="meas", lidar="meas"), {"lidar_nav.covariance_inflation": 1000.0}),
     ("all, no degeneracy handling (all 6 fed)", dict(imu="meas", lidar="meas"),
