@@ -5,7 +5,9 @@ and grades each result against the exact trajectory (truth/, which is why this i
 part of the pipeline) over the measurement window: position RMS / max (and per MRF axis: x lateral,
 y up, z along track), attitude RMS, frames fed.
 
-    python benchmarks/lidar_nav_budget.py RUN NF [--only name,name]
+    python benchmarks/lidar_nav_budget.py RUN NF [--only 0,7] [--json FILE]
+    python benchmarks/lidar_nav_budget.py RUN NF --imu-sources         # which IMU error dominates
+    python benchmarks/lidar_nav_budget.py RUN NF --registration-error  # ICP's own error per frame
 
 RUN: an hdt1b run (`hdtsim run hdt1b --seed 1 --stages target,simulate,scan --out RUN`); NF: the same seed
 with the IMU errors and LIDAR noise off (`... --set instruments.imu.errors_on=false --set lidar.noise=false
@@ -64,10 +66,10 @@ VARIANTS = [
     ("all, covariance inflation 1000", dict(imu="meas", lidar="meas"), {"lidar_nav.covariance_inflation": 1000.0}),
     ("all, no degeneracy handling (all 6 fed)", dict(imu="meas", lidar="meas"),
      {"lidar_nav.registration.min_eigen_ratio": 1e-12, "lidar_nav.registration.max_sigma_m": 100.0}),
-    ("all, no accelerometer error-matrix states (15-state filter)", dict(imu="meas", lidar="meas"),
-     {"lidar_nav.accel_matrix_states": False}),
-    ("a + IMU errors, 15-state filter", dict(imu="meas", lidar="nf", start="exact", align="exact"),
-     {"lidar_nav.accel_matrix_states": False}),
+    ("all, with the accelerometer error-matrix states (24-state filter)", dict(imu="meas", lidar="meas"),
+     {"lidar_nav.accel_matrix_states": True}),
+    ("a + IMU errors, 24-state filter", dict(imu="meas", lidar="nf", start="exact", align="exact"),
+     {"lidar_nav.accel_matrix_states": True}),
     ("all, accel bias instability x10 in the filter", dict(imu="meas", lidar="meas"),
      {"navigation.accel_bias_instability_ug": 500.0}),
 ]
@@ -150,14 +152,71 @@ def run_variant(R, NF, sw: dict, over: dict):
             "cpu_s": cpu}
 
 
+def imu_sources(R, NF) -> None:
+    """The IMU-alone window error of each drawn IMU error alone (truth/sled.json's imu_errors applied to
+    NF's exact increments), exact start and alignment: which IMU error the LIDAR has to remove."""
+    e = json.loads((R.run.truth / "sled.json").read_text())["imu_errors"]
+    t, dth, dv = NF.imu
+    dt = np.diff(np.r_[t[0] - (t[1] - t[0]), t])[:, None]
+    bg, ba = np.array(e["gyro_bias_rad_s"]), np.array(e["accel_bias_m_s2"])
+    Mg, Ma = np.array(e["gyro_matrix"]), np.array(e["accel_matrix"])
+    t0 = float(t[0] - (t[1] - t[0]))
+    sled = SimpleNamespace(T_mrf_bench=Pose(R.exact.rotation_at(np.array([t0]))[0], R.exact.position_at(np.array([t0]))[0]))
+    cases = {"accelerometer turn-on bias": (dth, dv + ba * dt), "accelerometer scale factor + misalignment": (dth, dv @ Ma.T),
+             "gyro turn-on bias": (dth + bg * dt, dv), "gyro scale factor + misalignment": (dth @ Mg.T, dv),
+             "all four constants": (dth @ Mg.T + bg * dt, dv @ Ma.T + ba * dt), "the recorded IMU (every error)": R.imu[1:]}
+    print("| IMU error alone (exact start, exact alignment) | window pos RMS (m) | x / y / z (m) | att RMS (mrad) |")
+    print("|---|---|---|---|")
+    for name, (a, b) in cases.items():
+        _, fl = chain.flight(t, a, b, sled, R.align_exact, PipelineConfig())
+        dp, da = _window_errors(fl, R.exact, R.events["window_start"], R.events["window_end"])
+        print(f"| {name} | {np.sqrt(np.mean(np.sum(dp ** 2, 1))):.3f} | "
+              f"{' / '.join(f'{v:.3f}' for v in np.sqrt(np.mean(dp ** 2, 0)))} | {1e3 * np.sqrt(np.mean(da ** 2)):.3f} |")
+
+
+def registration_error(R) -> None:
+    """Each frame deskewed with the exact trajectory and alignment and registered onto its exact
+    predecessors (the map of `map_frames`): the correction is the registration's own error; printed
+    with its observed-direction error normalised by the Hessian variance 1/λ (no inflation)."""
+    from hdtsim.pipeline.lidar_nav import frame_slices
+    from hdtsim.pipeline.registration import make_target, register
+    cfg = PipelineConfig().lidar_nav
+    T_bl = R.align_exact.poses["lidar"]
+    t = R.lidar[chain.LIDAR_T]
+    pts = []
+    for _, i in frame_slices(t, R.lidar["frame"]):
+        if len(i) >= cfg.min_returns:
+            tt = t[i]
+            pts.append(R.exact.rotation_at(tt).apply(T_bl.apply(R.lidar["points_l_m"][i])) + R.exact.position_at(tt))
+    print("| frame | returns | observed | converged | δt x / y / z (mm) | δθ x / y / z (mrad) | mean (z/σ)² per observed direction |")
+    print("|---|---|---|---|---|---|---|")
+    for k in range(1, len(pts)):
+        reg = register(pts[k], make_target(np.vstack(pts[max(0, k - cfg.map_frames):k]), cfg.registration), cfg.registration)
+        U, S = reg.observed_projection()
+        nz2 = (U.T @ reg.delta) ** 2 / S
+        print(f"| {k} | {len(pts[k])} | {reg.n_observed} | {reg.converged} | {' / '.join(f'{1e3 * v:.1f}' for v in reg.delta[:3])} | "
+              f"{' / '.join(f'{1e3 * v:.2f}' for v in reg.delta[3:])} | {float(np.mean(nz2)) if len(nz2) else float('nan'):.1f} |")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run")
     ap.add_argument("nf")
     ap.add_argument("--only", default=None, help="comma-separated row numbers (0-based)")
     ap.add_argument("--json", default=None, help="write the rows here")
+    ap.add_argument("--imu-sources", action="store_true", help="only the IMU-alone error of each IMU error alone")
+    ap.add_argument("--registration-error", action="store_true",
+                    help="only the registration's own error per frame (exact deskew, exact map; RUN's and NF's LIDAR)")
     a = ap.parse_args(argv)
     R, NF = load(a.run), load(a.nf)
+    if a.imu_sources:
+        imu_sources(R, NF)
+        return 0
+    if a.registration_error:
+        for label, X in (("with range noise (RUN)", R), ("noise-free (NF)", NF)):
+            print(label)
+            registration_error(X)
+        return 0
     tt = R.exact.t[(R.exact.t >= R.events["window_start"]) & (R.exact.t < R.events["window_end"])]
     diff = float(np.abs(R.exact.position_at(tt) - NF.exact.position_at(tt)).max())
     if diff > 1e-6:
