@@ -21,7 +21,10 @@ eigenvalue is at least `min_eigen_ratio` of the largest one and its standard dev
 constrain (a flat wall: the two in-plane translations and the rotation about its normal).
 
 Nearest neighbours: scipy's cKDTree; normals: PCA of the k nearest target points. Everything is
-vectorised over points; the loop is over the Gauss-Newton iterations only.
+vectorised over points; the loop is over the Gauss-Newton iterations only. It ends when a step is below
+`convergence_m` or the pair set repeats one of the last `CYCLE_MEMORY` (4) sets: on hdt1b the nearest
+neighbours cycle between 2-4 sets (a neighbour that flips as the gate shrinks) with the solution moving
+< 1 mm, which ran the earlier "same pairs twice" rule to `max_iterations` and left the frame unfed.
 """
 from __future__ import annotations
 
@@ -34,6 +37,9 @@ from scipy.spatial.transform import Rotation
 from hdtsim.pipeline.config import RegistrationConfig
 
 DIRECTION_NAMES = ("tx", "ty", "tz", "rx", "ry", "rz")
+# the correspondences of ICP can cycle between a few pair sets (a nearest neighbour that flips as the
+# gate shrinks); a pair set seen within this many iterations ends it as converged
+CYCLE_MEMORY = 4
 
 
 @dataclass(frozen=True)
@@ -155,7 +161,7 @@ def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig) -> R
     by_label = np.zeros((n_lab if target.labels is not None else 0, 6, 6))
     gate = cfg.max_correspondence_m  # on the point-to-plane residual; shrinks to gate_sigmas σ
     good = cfg.planarity_min
-    prev = None
+    seen: list[int] = []  # hashes of the last pair sets: a repeat within them is a limit cycle
     for it in range(1, cfg.max_iterations + 1):
         S = (S0 - c) @ R_tot.T + c + t_tot
         dist, j = target.tree.query(S, k=1, distance_upper_bound=cfg.max_correspondence_m)
@@ -194,10 +200,11 @@ def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig) -> R
         t_tot = t_tot + x[:3]
         step = max(float(np.linalg.norm(x[:3])), float(np.linalg.norm(dtheta)) * L)
         gate = max(cfg.min_correspondence_m, min(gate, cfg.gate_sigmas * sigma))
-        if step < cfg.convergence_m or (prev is not None and np.array_equal(pairs, prev)):
+        key = hash(pairs.tobytes())
+        if step < cfg.convergence_m or key in seen:
             converged = True
             break
-        prev = pairs
+        seen = (seen + [key])[-CYCLE_MEMORY:]
     rotvec = Rotation.from_matrix(R_tot).as_rotvec()
     delta = np.concatenate([t_tot, rotvec])
     D = np.diag([1.0, 1.0, 1.0, L, L, L])
