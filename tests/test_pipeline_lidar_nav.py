@@ -305,3 +305,26 @@ def test_survey_model_boards_hemispheres_and_ground():
     G, NG = ground_model(mon, np.array([-10, 0, 0.0]), np.array([10, 0, 95.0]), 0.5)
     np.testing.assert_allclose(G[:, 1], 0.1 + 0.001 * G[:, 2], atol=1e-9)
     np.testing.assert_allclose(NG @ np.array([0, 0.001, 1]), 0.0, atol=1e-9)  # normal to the slope along z
+
+
+def test_label_information_splits_the_registration_information_and_the_relative_measurement(frames):
+    """A map of two labelled frames: the per-frame information sums to the registration's; with the
+    whole map from one epoch (one label), the clone's block of the relative measurement is minus the
+    current frame's with the clone's position (z = V_oᵀ D (A e_now - A e_clone))."""
+    from hdtsim.pipeline.lidar_nav import frame_motion, relative_measurement
+    cfg = PipelineConfig(lidar_nav=dict(registration=dict(range_sigma_m=0.005))).lidar_nav
+    m = np.vstack(frames[:2])
+    lab = np.r_[np.zeros(len(frames[0]), int), np.ones(len(frames[1]), int)]
+    reg = register(frames[2], make_target(m, cfg.registration, lab), cfg.registration)
+    assert reg.converged and reg.label_information.shape == (2, 6, 6)
+    D = np.diag([1.0, 1.0, 1.0, reg.scale_m, reg.scale_m, reg.scale_m])
+    np.testing.assert_allclose(D @ reg.label_information.sum(axis=0) @ D, reg.information, rtol=1e-9, atol=1e-9)
+    assert np.all(np.linalg.eigvalsh(reg.label_information[0]) > -1e-9)
+    one = register(frames[2], make_target(m, cfg.registration, np.zeros(len(m), int)), cfg.registration)
+    p_now, p_cl = np.array([0.0, 1.3, 560.0]), np.array([0.0, 1.3, 500.0])
+    H, z, R = relative_measurement(one, p_now, 0.4, [(p_cl, 0.4)], cfg)
+    U, S = one.observed_projection()
+    np.testing.assert_allclose(H[:, :9], U.T @ frame_motion(p_now, one.centre_m, 0.4), atol=1e-9)
+    np.testing.assert_allclose(H[:, 15:24], -U.T @ frame_motion(p_cl, one.centre_m, 0.4), atol=1e-7)
+    np.testing.assert_allclose(z, U.T @ one.delta)
+    np.testing.assert_allclose(np.diag(R), cfg.covariance_inflation * S)
