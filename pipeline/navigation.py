@@ -17,6 +17,19 @@ each of `aid_times` with the propagated history so far (R_mrf_imu, IMU position 
 covariance, and returns (H, z, R, diagnostics) — a linear measurement z = H δx + ν, ν ~ N(0, R), of
 the error state — or (None, None, None, diagnostics); the LIDAR-aided filter (pipeline/lidar_nav.py)
 is such a source. Updates use the Joseph form.
+
+Stochastic cloning (Roumeliotis & Burdick, "Stochastic cloning: a generalized framework for
+processing relative state measurements", ICRA 2002; the sliding window of Mourikis & Roumeliotis'
+MSCKF, ICRA 2007): a source with `max_clones` > 0 is called as `aid(t_now, t_hist, C_hist, p_hist, P,
+clones)` and may return a fifth value, True, to have the filter clone the pose-and-velocity error
+[δp, δv, ψ] of that epoch (after its update) into the state. The state is then the 15 error states
+followed by 9 per clone (oldest first, at most `max_clones`, the oldest dropped); a clone is constant
+(Φ = I, no process noise) but keeps its cross-covariance with the current error, so a measurement of
+the DIFFERENCE between the current pose and a past one (a scan-to-map registration) is H = [H_now,
+H_clone...] over the augmented state (the clones follow the 15 error states, or the 24 with
+`accel_matrix`: a source finds where as P.shape[0] - 9 len(clones)), and corrects the past epoch's estimate too. `clones` is a tuple of
+`Clone` (its key, epoch, the current estimate p, v, C of that epoch and the prior estimate p0, v0, C0
+it was cloned from), the order of the augmented state.
 """
 from __future__ import annotations
 
@@ -48,6 +61,24 @@ class NavResult:
     aiding: tuple = ()  # the aiding source's diagnostics, one per aid time handled
 
 
+@dataclass(frozen=True)
+class Clone:
+    """A cloned epoch: its estimate now (p, v, C: corrected by every update since) and the prior estimate
+    it was cloned from (p0, v0, C0: the propagated state at that epoch before its own update)."""
+
+    key: int
+    t: float
+    p: np.ndarray
+    v: np.ndarray
+    C: np.ndarray
+    p0: np.ndarray
+    v0: np.ndarray
+    C0: np.ndarray
+
+
+N_CLONE = 9  # δp, δv, ψ of a cloned epoch
+
+
 def _skew(a: np.ndarray) -> np.ndarray:
     return np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0.0]])
 
@@ -65,11 +96,26 @@ def _kalman_update(P: np.ndarray, H: np.ndarray, z: np.ndarray, R: np.ndarray) -
     return dx, IKH @ P @ IKH.T + K @ R @ K.T
 
 
+def _add_clone(P: np.ndarray) -> np.ndarray:
+    """The covariance with a clone of the current [δp, δv, ψ] (the first 9 error states) appended."""
+    n = P.shape[0]
+    out = np.empty((n + N_CLONE, n + N_CLONE))
+    out[:n, :n] = P
+    out[:n, n:] = P[:, :N_CLONE]
+    out[n:, :n] = P[:N_CLONE, :]
+    out[n:, n:] = P[:N_CLONE, :N_CLONE]
+    return out
+
+
 def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Pose, v0_m_s: np.ndarray,
              T_ecef_mrf: Pose, cfg: NavigationConfig = NavigationConfig(),
-             earth_rate_rad_s: float = EARTH_RATE_RAD_S, aid=None, aid_times=None) -> NavResult:
+             earth_rate_rad_s: float = EARTH_RATE_RAD_S, aid=None, aid_times=None,
+             accel_matrix: bool = False) -> NavResult:
     """Navigate from records ending at times t (the initial state holds at t[0] - Δt[0]); with `aid`
-    and `aid_times`, aided by its measurements (module docstring)."""
+    and `aid_times`, aided by its measurements (module docstring). With `accel_matrix` the error state
+    has 9 more states after the 15: the accelerometers' error matrix E (measured f = (I + E) f_true + b,
+    row-major; prior σ: scale factor on the diagonal, misalignment off it), δv' gains -C (E f_b), and the
+    estimate corrects the increments (dv - Ê dv) before the strapdown."""
     t = np.asarray(t, float)
     dth = np.ascontiguousarray(dtheta, float)
     dv = np.ascontiguousarray(dvel, float)
@@ -88,10 +134,14 @@ def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Po
     tau = cfg.bias_correlation_time_s
     q_bg = 2 * (cfg.gyro_bias_instability_deg_per_h * DEG_PER_H) ** 2 / tau
     q_ba = 2 * (cfg.accel_bias_instability_ug * UG) ** 2 / tau
+    sig_E = np.where(np.eye(3, dtype=bool), cfg.accel_scale_factor_ppm * 1e-6, cfg.accel_misalignment_mrad * 1e-3).ravel()
     P = np.diag(np.concatenate([
         np.full(3, cfg.initial_position_sigma_m ** 2), np.full(3, cfg.initial_velocity_sigma_m_s ** 2),
         np.full(3, (cfg.initial_attitude_sigma_mrad * 1e-3) ** 2),
-        np.full(3, (cfg.gyro_bias_deg_per_h * DEG_PER_H) ** 2), np.full(3, (cfg.accel_bias_ug * UG) ** 2)]))
+        np.full(3, (cfg.gyro_bias_deg_per_h * DEG_PER_H) ** 2), np.full(3, (cfg.accel_bias_ug * UG) ** 2)]
+        + ([sig_E ** 2] if accel_matrix else [])))
+    NE = P.shape[0]  # error states before the clones (15, or 24 with the accelerometer error matrix)
+    E_a = np.zeros((3, 3))
 
     step = max(1, int(round(1.0 / (cfg.filter_rate_hz * np.median(dt)))))
     C = T_mrf_imu0.rotation.as_matrix()
@@ -109,17 +159,20 @@ def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Po
     aid_times = np.sort(np.asarray([] if aid is None or aid_times is None else aid_times, float))
     next_aid = 0
     aid_diag = []
+    max_clones = int(getattr(aid, "max_clones", 0) or 0)
+    clones: list[Clone] = []
     for k0 in range(0, N, step):
         k1 = min(N, k0 + step)
         C_start = C
-        Ck, vk, pk, fk, pth, pdv = integrate(C, v, p, dth[k0:k1], dv[k0:k1], dt[k0:k1], bg, ba, w_ie,
+        dv_blk = dv[k0:k1] - dv[k0:k1] @ E_a.T if accel_matrix else dv[k0:k1]
+        Ck, vk, pk, fk, pth, pdv = integrate(C, v, p, dth[k0:k1], dv_blk, dt[k0:k1], bg, ba, w_ie,
                                             R_em, t_em, pth, pdv)
         C, v, p = Ck[-1], vk[-1], pk[-1]
         h = float(dt[k0:k1].sum())
         # covariance propagation over the block with the mean specific force and attitude
         fn = fk.mean(axis=0)
         Cm = 0.5 * (C_start + C)
-        F = np.zeros((15, 15))
+        F = np.zeros((NE, NE))
         F[0:3, 3:6] = I3
         F[3:6, 3:6] = -2 * _skew(w_ie)
         F[3:6, 6:9] = -_skew(fn)
@@ -128,26 +181,37 @@ def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Po
         F[6:9, 9:12] = -Cm
         F[9:12, 9:12] = -I3 / tau
         F[12:15, 12:15] = -I3 / tau
-        Phi = np.eye(15) + F * h + F @ F * (h * h / 2)
-        Q = np.zeros((15, 15))
+        if accel_matrix:  # δv' = -C (E f_b), f_b the body specific force
+            F[3:6, 15:24] = -Cm @ np.kron(I3, (Cm.T @ fn)[None, :])
+        Phi = np.eye(NE) + F * h + F @ F * (h * h / 2)
+        Q = np.zeros((NE, NE))
         Q[3:6, 3:6] = q_vrw * h * I3
         Q[6:9, 6:9] = q_arw * h * I3
         Q[9:12, 9:12] = q_bg * h * I3
         Q[12:15, 12:15] = q_ba * h * I3
-        P = Phi @ P @ Phi.T + Q
+        P[:NE, :NE] = Phi @ P[:NE, :NE] @ Phi.T + Q
+        if clones:  # a clone is constant: only its correlation with the current error propagates
+            P[:NE, NE:] = Phi @ P[:NE, NE:]
+            P[NE:, :NE] = P[:NE, NE:].T
         updates = []
         # zero-velocity update while the sled stands still
         if cfg.stationary_until_s is not None and t[k1 - 1] < cfg.stationary_until_s:
-            H = np.zeros((3, 15))
+            H = np.zeros((3, P.shape[0]))
             H[:, 3:6] = I3
             updates.append((H, -v, cfg.zupt_sigma_m_s ** 2 * I3))
         Cs[k0:k1], vs[k0:k1], ps[k0:k1] = Ck, vk, pk
+        clone_keys = []
         while next_aid < len(aid_times) and aid_times[next_aid] <= t[k1 - 1]:
-            H, z, R, diag = aid(t[k1 - 1], t[:k1], Cs[:k1], ps[:k1], P)
+            out = (aid(t[k1 - 1], t[:k1], Cs[:k1], ps[:k1], P, tuple(clones)) if max_clones
+                   else aid(t[k1 - 1], t[:k1], Cs[:k1], ps[:k1], P))
+            H, z, R, diag = out[:4]
             aid_diag.append(diag)
+            if max_clones and len(out) > 4 and out[4]:
+                clone_keys.append(next_aid)
             next_aid += 1
             if H is not None:
                 updates.append((H, z, R))
+        prior = (p.copy(), v.copy(), C.copy())
         for H, z, R in updates:
             dx, P = _kalman_update(P, H, z, R)
             p = p + dx[0:3]
@@ -155,9 +219,21 @@ def navigate(t: np.ndarray, dtheta: np.ndarray, dvel: np.ndarray, T_mrf_imu0: Po
             C = Rotation.from_rotvec(dx[6:9]).as_matrix() @ C
             bg = bg + dx[9:12]
             ba = ba + dx[12:15]
+            if accel_matrix:
+                E_a = E_a + dx[15:24].reshape(3, 3)
+            for i, cl in enumerate(clones):  # a past epoch's estimate corrected by the relative measurement
+                d = dx[NE + N_CLONE * i:NE + N_CLONE * (i + 1)]
+                clones[i] = Clone(cl.key, cl.t, cl.p + d[0:3], cl.v + d[3:6],
+                                  Rotation.from_rotvec(d[6:9]).as_matrix() @ cl.C, cl.p0, cl.v0, cl.C0)
         if updates:
             Cs[k1 - 1], vs[k1 - 1], ps[k1 - 1] = C, v, p
-        sig.append(np.sqrt(np.diag(P)))
+        for key in clone_keys[-1:]:  # clone this epoch's [δp, δv, ψ] (after its update)
+            P = _add_clone(P)
+            clones.append(Clone(key, float(t[k1 - 1]), p.copy(), v.copy(), C.copy(), *prior))
+            while len(clones) > max_clones:
+                clones.pop(0)
+                P = np.delete(np.delete(P, np.s_[NE:NE + N_CLONE], axis=0), np.s_[NE:NE + N_CLONE], axis=1)
+        sig.append(np.sqrt(np.diag(P)[:15]))
         sig_t.append(t[k1 - 1])
     # output decimation
     out_step = max(1, int(round(1.0 / (cfg.output_rate_hz * np.median(dt)))))

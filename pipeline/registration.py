@@ -21,11 +21,14 @@ eigenvalue is at least `min_eigen_ratio` of the largest one and its standard dev
 constrain (a flat wall: the two in-plane translations and the rotation about its normal).
 
 Nearest neighbours: scipy's cKDTree; normals: PCA of the k nearest target points. Everything is
-vectorised over points; the loop is over the Gauss-Newton iterations only.
+vectorised over points; the loop is over the Gauss-Newton iterations only. It ends when a step is below
+`convergence_m` or the pair set repeats one of the last `CYCLE_MEMORY` (4) sets: on hdt1b the nearest
+neighbours cycle between 2-4 sets (a neighbour that flips as the gate shrinks) with the solution moving
+< 1 mm, which ran the earlier "same pairs twice" rule to `max_iterations` and left the frame unfed.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -34,6 +37,9 @@ from scipy.spatial.transform import Rotation
 from hdtsim.pipeline.config import RegistrationConfig
 
 DIRECTION_NAMES = ("tx", "ty", "tz", "rx", "ry", "rz")
+# the correspondences of ICP can cycle between a few pair sets (a nearest neighbour that flips as the
+# gate shrinks); a pair set seen within this many iterations ends it as converged
+CYCLE_MEMORY = 4
 
 
 @dataclass(frozen=True)
@@ -44,6 +50,9 @@ class Target:
     normals: np.ndarray  # (M, 3)
     planarity: np.ndarray  # (M,) 1 - λ_min / λ_mid of the neighbourhood (1: flat)
     tree: cKDTree
+    # optional (M,) int: which map frame each point comes from (0..n-1); the registration then reports the
+    # information each frame contributes (Registration.label_information)
+    labels: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -67,6 +76,9 @@ class Registration:
     sigma_m: float
     iterations: int
     converged: bool
+    # (n_labels, 6, 6): the scaled information (x = [δt, L δθ]) of the pairs with each labelled target
+    # part at the last iteration (they sum to the total); empty without target labels
+    label_information: np.ndarray = field(default_factory=lambda: np.zeros((0, 6, 6)))
 
     @property
     def rotation(self) -> Rotation:
@@ -110,11 +122,11 @@ def estimate_normals(points_m: np.ndarray, k: int, tree: cKDTree | None = None) 
     return normals, planarity
 
 
-def make_target(points_m: np.ndarray, cfg: RegistrationConfig) -> Target:
+def make_target(points_m: np.ndarray, cfg: RegistrationConfig, labels: np.ndarray | None = None) -> Target:
     P = np.ascontiguousarray(points_m, float)
     tree = cKDTree(P)
     n, planarity = estimate_normals(P, cfg.normal_neighbours, tree)
-    return Target(P, n, planarity, tree)
+    return Target(P, n, planarity, tree, None if labels is None else np.asarray(labels, np.int64))
 
 
 def model_target(points_m: np.ndarray, normals: np.ndarray) -> Target:
@@ -145,9 +157,11 @@ def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig) -> R
     lam, V = np.zeros(6), np.eye(6)
     obs = np.zeros(6, bool)
     n_pairs, rms, sigma, it, converged = 0, float("nan"), float("nan"), 0, False
+    n_lab = 0 if target.labels is None or not len(target.labels) else int(target.labels.max()) + 1
+    by_label = np.zeros((n_lab if target.labels is not None else 0, 6, 6))
     gate = cfg.max_correspondence_m  # on the point-to-plane residual; shrinks to gate_sigmas σ
     good = cfg.planarity_min
-    prev = None
+    seen: list[int] = []  # hashes of the last pair sets: a repeat within them is a limit cycle
     for it in range(1, cfg.max_iterations + 1):
         S = (S0 - c) @ R_tot.T + c + t_tot
         dist, j = target.tree.query(S, k=1, distance_upper_bound=cfg.max_correspondence_m)
@@ -172,6 +186,9 @@ def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig) -> R
         sigma = max(float(np.sqrt(np.sum(w * r * r) / max(np.sum(w) - 6, 1))), cfg.range_sigma_m)
         rms = float(np.sqrt(np.mean(r * r)))  # of the pairs used
         H = A / sigma ** 2
+        if target.labels is not None:
+            lab = target.labels[j[ok]]
+            by_label = np.stack([Jw[lab == m].T @ J[lab == m] for m in range(int(target.labels.max()) + 1)]) / sigma ** 2
         lam, V = np.linalg.eigh(H)
         obs = observed_directions(lam, cfg)
         Vo = V[:, obs]
@@ -183,12 +200,13 @@ def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig) -> R
         t_tot = t_tot + x[:3]
         step = max(float(np.linalg.norm(x[:3])), float(np.linalg.norm(dtheta)) * L)
         gate = max(cfg.min_correspondence_m, min(gate, cfg.gate_sigmas * sigma))
-        if step < cfg.convergence_m or (prev is not None and np.array_equal(pairs, prev)):
+        key = hash(pairs.tobytes())
+        if step < cfg.convergence_m or key in seen:
             converged = True
             break
-        prev = pairs
+        seen = (seen + [key])[-CYCLE_MEMORY:]
     rotvec = Rotation.from_matrix(R_tot).as_rotvec()
     delta = np.concatenate([t_tot, rotvec])
     D = np.diag([1.0, 1.0, 1.0, L, L, L])
     info = D @ H @ D  # x = D delta
-    return Registration(delta, c, L, info, lam, V, obs, len(S0), n_pairs, rms, sigma, it, converged)
+    return Registration(delta, c, L, info, lam, V, obs, len(S0), n_pairs, rms, sigma, it, converged, by_label)
