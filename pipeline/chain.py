@@ -36,8 +36,10 @@ from hdtsim.core.survey import Survey
 from hdtsim.core.trajectory import EstimatedTrajectory
 from hdtsim.pipeline.calibration import Calibration, calibrate
 from hdtsim.pipeline.config import DigicamReadConfig, HazardConfig, PipelineConfig
-from hdtsim.pipeline.digicam import (Blob, LedDetection, camera_positions, detect_led, drop_led_centroids,
-                                     drop_merged_blobs, frame_times, interpolate_fixes, led_blob)
+from hdtsim.pipeline.digicam import (Blob, LedDetection, TimeOffsetEstimate, camera_positions, detect_led,
+                                     drop_led_centroids, drop_merged_blobs, frame_times, interpolate_fixes, led_blob,
+                                     offset_sensitivity, paper_timing, search_offset, select_offset_frames,
+                                     velocity_from_fixes)
 from hdtsim.pipeline.hazards import HazardMaps, MapFrame
 from hdtsim.pipeline.ldm_position import LdmFix, intersect_range_curve, retro_curve, track_attitude_at_arc
 from hdtsim.pipeline.lidar_nav import lidar_aided
@@ -85,6 +87,7 @@ class DigicamAttitude:
     led_frame: int | None
     fps_hz: float
     merged_dropped: np.ndarray | None = None  # (F,) blobs the merged-blob rule dropped (None: rule off)
+    timing: TimeOffsetEstimate = dataclasses.field(default_factory=paper_timing)  # the frame times' offset
 
     def columns(self) -> dict[str, Any]:
         q = self.quat_mrf_bench
@@ -97,7 +100,12 @@ class DigicamAttitude:
 
     def metadata(self) -> dict[str, Any]:
         return {"led_frame": -1 if self.led_frame is None else self.led_frame, "fps_hz": self.fps_hz,
-                "frame": "R_mrf_bench"}
+                "frame": "R_mrf_bench", "frame_timing": self.timing.method,
+                "frame_time_offset_s": float(self.timing.offset_s),
+                "frame_time_offset_sigma_s": (float(self.timing.sigma_s) if np.isfinite(self.timing.sigma_s)
+                                              else None),
+                "frame_time_offset": "dt (s) in t_s = t_LED + dt + (k - k_LED) / fps: the estimated sub-frame "
+                                     "offset of the free-running camera's frames (0: the paper's rule)"}
 
 
 # ------------------------------------------------------------------------------------- truth position
@@ -241,11 +249,70 @@ def _solve_attitudes(cents: list[np.ndarray], sel: np.ndarray, retro: np.ndarray
     return series, R_bench
 
 
+def frame_time_offset(cents: list[np.ndarray], t_paper: np.ndarray, tp: TruthPosition, lights_mrf: np.ndarray,
+                      camera, T_bench_cam: Pose, T_bench_retro: Pose, R_mrf_bench_rest: Rotation, fps_hz: float,
+                      cfg: PipelineConfig) -> TimeOffsetEstimate:
+    """The frame times' constant offset dt (docs/pipeline.md, "Frame timing"): the frames most sensitive
+    to a time shift (digicam.offset_sensitivity at the paper's times, prior attitude), then the dt in
+    the configured interval that minimises J(dt) = sum_k n_k rms_k(dt)^2, the attitude plug-in re-run
+    on those frames with the camera positions at t + dt (no RMS rejection, no position refinement:
+    the lever arm moves the camera by millimetres for a milliradian); a frame unsolved at dt adds
+    unsolved_penalty_px2 per centroid. sigma from the curvature: var = 2 s^2 / J'', s^2 = J/(N - p)."""
+    tc, dc = cfg.digicam.frame_timing, cfg.digicam
+    period = 1.0 / fps_hz
+    lo, hi = tc.search_lo_periods * period, tc.search_hi_periods * period
+    fix = tp.fix
+    n_cent = np.array([len(c) for c in cents])
+    retro0 = interpolate_fixes(fix.t, fix.retro_mrf_m, t_paper, dc.max_position_gap_s)
+    vel = velocity_from_fixes(fix.t, fix.retro_mrf_m, t_paper, dc.max_position_gap_s)
+    R_prior = _prior_attitude(tp, t_paper)
+    cam0 = camera_positions(retro0, R_prior, T_bench_cam.translation_m, T_bench_retro.translation_m)
+    sens, _ = offset_sensitivity(cam0, vel, (R_prior * T_bench_cam.rotation).inv(), lights_mrf, camera,
+                                 cfg.attitude.image_margin_px)
+    usable = np.isfinite(t_paper) & (n_cent >= max(cfg.attitude.min_lights, 2))
+    sel = select_offset_frames(sens, usable, tc.frames)
+    empty = np.zeros(0)
+    if len(sel) < tc.min_frames:
+        return TimeOffsetEstimate("estimate_offset", 0.0, np.nan, np.nan, sel, empty, empty, np.nan, 0, 0,
+                                  f"{len(sel)} frames sensitive to a time shift < frame_timing.min_frames "
+                                  f"{tc.min_frames}: the paper's times kept")
+    acfg = cfg.model_copy(update={"attitude": cfg.attitude.model_copy(
+        update={"max_rms_px": None, "refine_position_passes": 0})})
+    last: dict[str, Any] = {}
+
+    def cost(dt: float) -> float:
+        t = t_paper + dt
+        retro = interpolate_fixes(fix.t, fix.retro_mrf_m, t, dc.max_position_gap_s)
+        series, _ = _solve_attitudes(cents, sel, retro, _prior_attitude(tp, t), lights_mrf, camera, T_bench_cam,
+                                     T_bench_retro, R_mrf_bench_rest, acfg)
+        ok = series.solved
+        n = np.where(ok, series.n_lights, 0)
+        J = float(np.sum(n * np.where(ok, series.rms_px, 0.0) ** 2)
+                  + tc.unsolved_penalty_px2 * np.sum(n_cent[sel][~ok]))
+        last[dt] = int(2 * n.sum())
+        return J
+
+    dt, J, grid, gc, evals = search_offset(cost, lo, hi, tc.grid_points, tc.xatol_s)
+    h = max(10 * tc.xatol_s, 2e-4)
+    Jp, Jm = cost(dt + h), cost(dt - h)
+    evals += 2
+    d2 = (Jp - 2 * J + Jm) / (h * h)
+    if dt not in last:
+        cost(dt)
+        evals += 1
+    N = last[dt]
+    dof = max(N - (3 * len(sel) + 1), 1)
+    s2 = J / dof
+    sigma = float(np.sqrt(2 * s2 / d2)) if d2 > 0 else np.nan
+    pred = float(np.sqrt(s2 / np.sum(sens[sel]))) if np.sum(sens[sel]) > 0 else np.nan
+    return TimeOffsetEstimate("estimate_offset", dt, sigma, pred, sel, grid, gc, J, N, evals)
+
+
 def digicam_attitude(frame_index: np.ndarray, centroids_xy: list[np.ndarray], blobs: list[Blob], t_led_s: float,
                      fps_hz: float, tp: TruthPosition, lights_mrf: np.ndarray, camera, T_bench_cam: Pose,
                      T_bench_retro: Pose, R_mrf_bench_rest: Rotation, cfg: PipelineConfig) -> DigicamAttitude:
-    """Frame times from the LED frame, camera positions from the LDM, attitude per frame through the
-    attitude plug-in."""
+    """Frame times from the LED frame (plus the estimated sub-frame offset, digicam.frame_timing), camera
+    positions from the LDM, attitude per frame through the attitude plug-in."""
     dc = cfg.digicam
     F = len(frame_index)
     led = detect_led(blobs, dc)
@@ -259,6 +326,13 @@ def digicam_attitude(frame_index: np.ndarray, centroids_xy: list[np.ndarray], bl
         centroids_xy, merged = drop_merged_blobs(centroids_xy, blobs, cam0, (R_prior * T_bench_cam.rotation).inv(),
                                                  lights_mrf, camera, cfg.centroids.merged)
     cents = _lights_only(centroids_xy, led, dc.led_margin_px)
+    timing = paper_timing()
+    if dc.frame_timing.method == "estimate_offset" and led.frame is not None:
+        timing = frame_time_offset(cents, t, tp, lights_mrf, camera, T_bench_cam, T_bench_retro, R_mrf_bench_rest,
+                                   fps_hz, cfg)
+        if timing.offset_s != 0.0:
+            t = t + timing.offset_s
+            retro = interpolate_fixes(tp.fix.t, tp.fix.retro_mrf_m, t, dc.max_position_gap_s)
     sel = np.nonzero(np.isfinite(t))[0]
     series, R_bench = _solve_attitudes(cents, sel, retro, _prior_attitude(tp, t), lights_mrf, camera, T_bench_cam,
                                        T_bench_retro, R_mrf_bench_rest, cfg)
@@ -277,13 +351,14 @@ def digicam_attitude(frame_index: np.ndarray, centroids_xy: list[np.ndarray], bl
         for j, k in enumerate(sel):
             reason[k] = series.reason[j]
     return DigicamAttitude(np.asarray(frame_index, np.int64), t, quat, solved, cam, rms, n_cent, n_l, loops, nfev,
-                           led.lit, tuple(reason), led.frame, float(fps_hz), merged)
+                           led.lit, tuple(reason), led.frame, float(fps_hz), merged, timing)
 
 
 def digicam_summary(digi: DigicamAttitude) -> dict[str, Any]:
     return {"frames": int(len(digi.t_s)), "led_frame": digi.led_frame, "fps_hz": digi.fps_hz,
             "timed": int(np.isfinite(digi.t_s).sum()), "solved": int(digi.solved.sum()),
             "rms_px_median": float(np.nanmedian(digi.rms_px[digi.solved])) if digi.solved.any() else None,
+            "frame_timing": digi.timing.to_json(),
             **({} if digi.merged_dropped is None else {  # how often the merged-blob rule fired
                 "merged_blobs_dropped": int(digi.merged_dropped.sum()),
                 "frames_with_merged_blobs": int((digi.merged_dropped > 0).sum())})}

@@ -83,6 +83,40 @@ class CalibrationConfig(StrictModel):
     max_view_disagreement_mrad: Annotated[float, Field(gt=0, le=3200)] = 5.0  # up to pi rad: everything agrees
 
 
+class FrameTimingConfig(StrictModel):
+    """The frame times (docs/pipeline.md, "Frame timing"). method "paper": t_k = t_LED + (k - k_LED) / fps,
+    the paper's rule: the LED frame gets the LED's activation time, although a free-running camera
+    exposes that frame anywhere within one frame period after it, so every frame time carries one
+    constant offset dt in [0, 1/fps). method "estimate_offset" (the default) estimates that dt:
+    t_k = t_LED + dt + (k - k_LED) / fps, with dt the scalar that minimises the attitude fits' total
+    squared reprojection residual over the `frames` frames whose image is most sensitive to a time
+    shift (the parallax a shift leaves after the attitude absorbs what it can), searched on
+    `grid_points` evenly spaced values of [search_lo, search_hi] (in frame periods) and refined by a
+    bounded Brent search to `xatol_s`. Too few usable frames (< `min_frames`) fall back to dt = 0 and
+    say so in products/process.json."""
+
+    method: Literal["paper", "estimate_offset"] = "estimate_offset"
+    # the search interval in frame periods: [0, 1) widened on both sides for the exposure's half length
+    # and an LED frame recorded one frame early or late by a partial exposure
+    search_lo_periods: Annotated[float, Field(ge=-5, le=5)] = -0.1
+    search_hi_periods: Annotated[float, Field(ge=-5, le=5)] = 1.1
+    grid_points: Annotated[int, Field(ge=3, le=1000)] = 9
+    frames: Annotated[int, Field(ge=1, le=100000)] = 30
+    min_frames: Annotated[int, Field(ge=1, le=100000)] = 5
+    xatol_s: Annotated[float, Field(gt=0, le=1)] = 5e-5
+    # a frame unsolved at a candidate dt adds this many px^2 per centroid to the cost (dt must not win by
+    # making frames fail)
+    unsolved_penalty_px2: Annotated[float, Field(ge=0, le=1e10)] = 100.0
+
+    @model_validator(mode="after")
+    def _check(self) -> "FrameTimingConfig":
+        if self.search_hi_periods <= self.search_lo_periods:
+            raise FieldError("search_hi_periods", "must be greater than search_lo_periods")
+        if self.min_frames > self.frames:
+            raise FieldError("min_frames", f"{self.min_frames} > frames {self.frames}")
+        return self
+
+
 class DigicamReadConfig(StrictModel):
     """Reading the digicam record: the LED frame and the frame times (paper: "The image that records the
     first light from the LEDs (the LED image) is given the time recorded for LED activation ... The
@@ -103,6 +137,7 @@ class DigicamReadConfig(StrictModel):
     led_margin_px: NonNegPx = 3.0
     # camera positions are interpolated between LDM fixes at most this far apart
     max_position_gap_s: Annotated[float, Field(gt=0, le=1000)] = 0.05
+    frame_timing: FrameTimingConfig = FrameTimingConfig()
 
     @model_validator(mode="after")
     def _check(self) -> "DigicamReadConfig":

@@ -178,3 +178,125 @@ def camera_positions(retro_mrf_m: np.ndarray, R_mrf_bench: Rotation, t_bench_cam
     """t_mrf_cam = p_retro + R_mrf_bench (t_bench_cam - t_bench_retro); NaN rows stay NaN."""
     lever = np.asarray(t_bench_cam_m, float) - np.asarray(t_bench_retro_m, float)
     return np.asarray(retro_mrf_m, float) + R_mrf_bench.apply(np.tile(lever, (len(retro_mrf_m), 1)))
+
+
+# ------------------------------------------------------------------------------------- frame timing offset
+@dataclass(frozen=True)
+class TimeOffsetEstimate:
+    """The frame timing's constant offset: true frame time = t_LED + (k - k_LED) / fps + offset_s."""
+
+    method: str  # "paper" (offset 0 by rule) or "estimate_offset"
+    offset_s: float  # dt (s); 0 under the paper's rule or a fallback
+    sigma_s: float  # 1-sigma of dt from the cost's curvature (s); NaN when not estimated
+    predicted_sigma_s: float  # 1-sigma predicted from the frames' sensitivity and the fit residual (s)
+    frames: np.ndarray  # record positions of the frames searched over
+    grid_offset_s: np.ndarray  # the coarse grid's dt values (s)
+    grid_cost_px2: np.ndarray  # total squared residual at each (px^2)
+    cost_px2: float  # total squared residual at dt (px^2)
+    n_residuals: int  # centroid coordinates in the cost at dt
+    evaluations: int  # attitude solves over the frames
+    note: str = ""  # why the estimate fell back to dt = 0 (empty: it did not)
+
+    def to_json(self) -> dict:
+        f = lambda v: None if not np.isfinite(v) else float(v)  # noqa: E731
+        return {"method": self.method, "frame_time_offset_s": float(self.offset_s),
+                "frame_time_offset_sigma_s": f(self.sigma_s),
+                "frame_time_offset_predicted_sigma_s": f(self.predicted_sigma_s),
+                "frames_used": int(len(self.frames)), "cost_px2": f(self.cost_px2),
+                "n_residuals": int(self.n_residuals), "evaluations": int(self.evaluations),
+                "grid_offset_s": [float(v) for v in self.grid_offset_s],
+                "grid_cost_px2": [f(v) for v in self.grid_cost_px2], "note": self.note}
+
+
+def paper_timing() -> TimeOffsetEstimate:
+    return TimeOffsetEstimate("paper", 0.0, np.nan, np.nan, np.zeros(0, np.int64), np.zeros(0), np.zeros(0),
+                              np.nan, 0, 0)
+
+
+def velocity_from_fixes(t_fix: np.ndarray, p_fix: np.ndarray, t: np.ndarray, max_gap_s: float,
+                        h_s: float = 0.01) -> np.ndarray:
+    """(F, 3) velocity of the interpolated fix track at t: central difference over +-h_s (NaN where either
+    side has no position)."""
+    t = np.asarray(t, float)
+    return (interpolate_fixes(t_fix, p_fix, t + h_s, max_gap_s)
+            - interpolate_fixes(t_fix, p_fix, t - h_s, max_gap_s)) / (2.0 * h_s)
+
+
+def _project_stack(camera, M_cam_mrf: np.ndarray, P_mrf: np.ndarray, T_mrf: np.ndarray):
+    """Pixels (F, L, 2) and depths (F, L) of L points seen from F cameras (rotation matrices (F, 3, 3))."""
+    Xc = np.einsum("fij,flj->fli", M_cam_mrf, P_mrf[None, :, :] - T_mrf[:, None, :])
+    F, L = Xc.shape[:2]
+    z = Xc[..., 2]
+    safe = np.where(z[..., None] > 1e-9, Xc, np.array([0.0, 0.0, 1.0]))
+    return camera.project_cam(safe.reshape(-1, 3)).reshape(F, L, 2), z
+
+
+def offset_sensitivity(cam_mrf: np.ndarray, vel_mrf: np.ndarray, R_cam_mrf: Rotation, lights_mrf: np.ndarray,
+                       camera, margin_px: float = 0.0, step_rad: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame, how much a time shift moves the lights in its image beyond what an attitude change can
+    absorb (linearised): with u = d(pixels)/dt of the lights in view (the camera moving at v, attitude
+    held) and A = d(pixels)/d(rotation) (2n x 3), the part of u outside A's column space,
+    s = |(I - A A+) u|^2 (px^2/s^2). A time error dt then adds about s dt^2 to the frame's squared
+    residual once its attitude is refitted. Returns (s (F,), lights in view (F,)); NaN/0 where the
+    position or velocity is unknown."""
+    T = np.asarray(cam_mrf, float)
+    V = np.asarray(vel_mrf, float)
+    P = np.asarray(lights_mrf, float)
+    F, L = len(T), len(P)
+    s = np.full(F, np.nan)
+    n_in = np.zeros(F, np.int64)
+    ok = np.all(np.isfinite(T), axis=1) & np.all(np.isfinite(V), axis=1)
+    if not ok.any() or L == 0:
+        return s, n_in
+    idx = np.nonzero(ok)[0]
+    M = R_cam_mrf[idx].as_matrix() if len(R_cam_mrf) > 1 else np.repeat(R_cam_mrf.as_matrix().reshape(1, 3, 3),
+                                                                           len(idx), axis=0)
+    T, V = T[idx], V[idx]
+    p0, z = _project_stack(camera, M, P, T)
+    vis = (z > 0) & (p0[..., 0] > -margin_px) & (p0[..., 0] < camera.width + margin_px) \
+        & (p0[..., 1] > -margin_px) & (p0[..., 1] < camera.height + margin_px)
+    h = 1e-3  # s: the camera moves |v| h, millimetres
+    u = (_project_stack(camera, M, P, T + V * h)[0] - p0) / h  # (n, L, 2) px/s
+    A = np.empty((len(idx), L, 2, 3))
+    for a in range(3):  # small rotations of the camera about its own axes: R' = exp(w) R_cam_mrf
+        w = np.zeros(3)
+        w[a] = step_rad
+        Ma = np.einsum("ij,fjk->fik", Rotation.from_rotvec(w).as_matrix(), M)
+        A[..., a] = (_project_stack(camera, Ma, P, T)[0] - p0) / step_rad
+    m = vis[..., None].astype(float)
+    u = (u * m).reshape(len(idx), 2 * L)
+    A = (A * m[..., None]).reshape(len(idx), 2 * L, 3)
+    AtA = np.einsum("fri,frj->fij", A, A) + 1e-12 * np.eye(3)
+    Atu = np.einsum("fri,fr->fi", A, u)
+    x = np.linalg.solve(AtA, Atu[..., None])[..., 0]
+    r = u - np.einsum("fri,fi->fr", A, x)
+    n_vis = vis.sum(axis=1)
+    s[idx] = np.where(n_vis >= 2, np.sum(r * r, axis=1), 0.0)
+    n_in[idx] = n_vis
+    return s, n_in
+
+
+def select_offset_frames(sensitivity: np.ndarray, usable: np.ndarray, n: int) -> np.ndarray:
+    """Record positions of the (at most) n usable frames with the largest sensitivity, in record order."""
+    s = np.where(np.asarray(usable, bool) & np.isfinite(sensitivity), sensitivity, -np.inf)
+    order = np.argsort(-s, kind="stable")[:n]
+    return np.sort(order[np.isfinite(s[order]) & (s[order] > 0)])
+
+
+def search_offset(cost, lo_s: float, hi_s: float, grid_points: int, xatol_s: float):
+    """Minimise a scalar cost(dt) on [lo, hi]: the best of an even grid, then a bounded Brent search
+    (scipy.optimize.minimize_scalar) on the grid cell either side of it. Returns (dt, cost(dt), grid,
+    grid costs, evaluations)."""
+    from scipy.optimize import minimize_scalar
+
+    grid = np.linspace(lo_s, hi_s, grid_points)
+    gc = np.array([cost(float(g)) for g in grid])
+    evals = len(grid)
+    j = int(np.nanargmin(gc)) if np.isfinite(gc).any() else 0
+    a, b = grid[max(j - 1, 0)], grid[min(j + 1, len(grid) - 1)]
+    res = minimize_scalar(cost, bounds=(a, b), method="bounded", options={"xatol": xatol_s})
+    evals += int(res.nfev)
+    dt, c = float(res.x), float(res.fun)
+    if not c <= gc[j]:  # the grid point itself is better (a cost with steps)
+        dt, c = float(grid[j]), float(gc[j])
+    return dt, c, grid, gc, evals
