@@ -255,9 +255,9 @@ def frame_time_offset(cents: list[np.ndarray], t_paper: np.ndarray, tp: TruthPos
     """The frame times' constant offset dt (docs/pipeline.md, "Frame timing"): the frames most sensitive
     to a time shift (digicam.offset_sensitivity at the paper's times, prior attitude), then the dt in
     the configured interval that minimises J(dt) = sum_k n_k rms_k(dt)^2, the attitude plug-in re-run
-    on those frames with the camera positions at t + dt (no RMS rejection, no position refinement:
-    the lever arm moves the camera by millimetres for a milliradian); a frame unsolved at dt adds
-    unsolved_penalty_px2 per centroid. sigma from the curvature: var = 2 s^2 / J'', s^2 = J/(N - p)."""
+    on those frames with the camera positions at t + dt (no RMS rejection; the lever arm taken with the
+    prior attitude on the grid, then with the attitudes solved at the best grid point for the Brent
+    refinement and the curvature); a frame unsolved at dt adds unsolved_penalty_px2 per centroid. sigma from the curvature: var = 2 s^2 / J'', s^2 = J/(N - p)."""
     tc, dc = cfg.digicam.frame_timing, cfg.digicam
     period = 1.0 / fps_hz
     lo, hi = tc.search_lo_periods * period, tc.search_hi_periods * period
@@ -278,13 +278,18 @@ def frame_time_offset(cents: list[np.ndarray], t_paper: np.ndarray, tp: TruthPos
                                   f"{tc.min_frames}: the paper's times kept")
     acfg = cfg.model_copy(update={"attitude": cfg.attitude.model_copy(
         update={"max_rms_px": None, "refine_position_passes": 0})})
-    last: dict[str, Any] = {}
+    last: dict[float, int] = {}  # dt -> residual count
+    solved_R: dict[float, Rotation] = {}  # grid dt -> the attitudes solved there
+    lever: dict[str, Rotation] = {}  # the attitude the lever arm is taken with (after the grid)
 
     def cost(dt: float) -> float:
         t = t_paper + dt
         retro = interpolate_fixes(fix.t, fix.retro_mrf_m, t, dc.max_position_gap_s)
-        series, _ = _solve_attitudes(cents, sel, retro, _prior_attitude(tp, t), lights_mrf, camera, T_bench_cam,
-                                     T_bench_retro, R_mrf_bench_rest, acfg)
+        R_lever = lever["R"] if "R" in lever else _prior_attitude(tp, t)
+        series, R_sol = _solve_attitudes(cents, sel, retro, R_lever, lights_mrf, camera, T_bench_cam,
+                                         T_bench_retro, R_mrf_bench_rest, acfg)
+        if "R" not in lever:
+            solved_R[dt] = R_sol
         ok = series.solved
         n = np.where(ok, series.n_lights, 0)
         J = float(np.sum(n * np.where(ok, series.rms_px, 0.0) ** 2)
@@ -292,7 +297,10 @@ def frame_time_offset(cents: list[np.ndarray], t_paper: np.ndarray, tp: TruthPos
         last[dt] = int(2 * n.sum())
         return J
 
-    dt, J, grid, gc, evals = search_offset(cost, lo, hi, tc.grid_points, tc.xatol_s)
+    def after_grid(dt_best: float) -> None:  # the lever arm with the attitudes solved at the best grid point
+        lever["R"] = solved_R[dt_best]
+
+    dt, J, grid, gc, evals = search_offset(cost, lo, hi, tc.grid_points, tc.xatol_s, after_grid)
     h = max(10 * tc.xatol_s, 2e-4)
     Jp, Jm = cost(dt + h), cost(dt - h)
     evals += 2

@@ -249,8 +249,8 @@ def offset_sensitivity(cam_mrf: np.ndarray, vel_mrf: np.ndarray, R_cam_mrf: Rota
     if not ok.any() or L == 0:
         return s, n_in
     idx = np.nonzero(ok)[0]
-    M = R_cam_mrf[idx].as_matrix() if len(R_cam_mrf) > 1 else np.repeat(R_cam_mrf.as_matrix().reshape(1, 3, 3),
-                                                                           len(idx), axis=0)
+    M = np.repeat(R_cam_mrf.as_matrix().reshape(1, 3, 3), len(idx), axis=0) if R_cam_mrf.single \
+        else R_cam_mrf[idx].as_matrix()
     T, V = T[idx], V[idx]
     p0, z = _project_stack(camera, M, P, T)
     vis = (z > 0) & (p0[..., 0] > -margin_px) & (p0[..., 0] < camera.width + margin_px) \
@@ -283,9 +283,10 @@ def select_offset_frames(sensitivity: np.ndarray, usable: np.ndarray, n: int) ->
     return np.sort(order[np.isfinite(s[order]) & (s[order] > 0)])
 
 
-def search_offset(cost, lo_s: float, hi_s: float, grid_points: int, xatol_s: float):
+def search_offset(cost, lo_s: float, hi_s: float, grid_points: int, xatol_s: float, after_grid=None):
     """Minimise a scalar cost(dt) on [lo, hi]: the best of an even grid, then a bounded Brent search
-    (scipy.optimize.minimize_scalar) on the grid cell either side of it. Returns (dt, cost(dt), grid,
+    (scipy.optimize.minimize_scalar) on the grid cell either side of it. `after_grid(dt_best)` is called
+    between the two (the caller may refine what its cost holds fixed). Returns (dt, cost(dt), grid,
     grid costs, evaluations)."""
     from scipy.optimize import minimize_scalar
 
@@ -293,6 +294,8 @@ def search_offset(cost, lo_s: float, hi_s: float, grid_points: int, xatol_s: flo
     gc = np.array([cost(float(g)) for g in grid])
     evals = len(grid)
     j = int(np.nanargmin(gc)) if np.isfinite(gc).any() else 0
+    if after_grid is not None:
+        after_grid(float(grid[j]))
     a, b = grid[max(j - 1, 0)], grid[min(j + 1, len(grid) - 1)]
     res = minimize_scalar(cost, bounds=(a, b), method="bounded", options={"xatol": xatol_s})
     evals += int(res.nfev)
