@@ -41,7 +41,8 @@ PRODUCT_POINTS = TableSchema(
 PRODUCT_ATTITUDE_FRAMES = TableSchema(
     "product_attitude_frames",
     (Column("frame_index", "int64", "1", "digicam frame number (frames.parquet)"),
-     Column("t_s", "float64", "s", "frame time: t_LED + (k - k_LED) / fps (NaN before the LED frame)"),
+     Column("t_s", "float64", "s", "frame time: t_LED + dt + (k - k_LED) / fps, dt the estimated sub-frame "
+            "offset (metadata frame_time_offset_s; 0 under the paper's rule; NaN before the LED frame)"),
      Column("solved", "bool", "", "attitude solved (else NaN quaternion; see reason)"),
      Column("qx", "float64", "1", "R_mrf_bench quaternion (scalar last) from this frame"),
      Column("qy", "float64", "1", "R_mrf_bench quaternion y"), Column("qz", "float64", "1", "R_mrf_bench quaternion z"),

@@ -6,7 +6,12 @@ frame times and the camera positions at those times. Pure functions on arrays.
   LED threshold; the LED frame is the first frame whose largest component has at least
   `led_min_area_px` pixels (inside `led_region_px` where given). Frames whose large component overlaps
   the LED frame's disk are "LED lit"; centroids inside that disk are not lights and are dropped.
-* Timing: t_k = t_LED + (k - k_LED) / fps for k >= k_LED; earlier frames are untimed (NaN).
+* Timing: t_k = t_LED + (k - k_LED) / fps for k >= k_LED (the paper's rule); earlier frames are untimed
+  (NaN). The free-running camera exposes the LED frame up to one frame period after t_LED, so every time
+  carries one constant offset dt: `offset_sensitivity` (how much a time shift moves a frame's lights
+  beyond what its attitude absorbs), `select_offset_frames` and `search_offset` (grid, then bounded
+  Brent) are the pieces of its estimate (chain.frame_time_offset composes them with the attitude
+  plug-in; docs/pipeline.md, "Frame timing").
 * Merged blobs (optional, pipeline.centroids.merged): a blob bigger than one light can make at the
   distance of its nearest projected light (area or second moment) is two or more lights fused; it is
   dropped, not split (drop_merged_blobs). The paper's rule (the aspect-ratio test alone) is the default.
