@@ -268,15 +268,16 @@ def offset_sensitivity(cam_mrf: np.ndarray, vel_mrf: np.ndarray, R_cam_mrf: Rota
         w[a] = step_rad
         Ma = np.einsum("ij,fjk->fik", Rotation.from_rotvec(w).as_matrix(), M)
         A[..., a] = (_project_stack(camera, Ma, P, T)[0] - p0) / step_rad
-    m = vis[..., None].astype(float)
-    u = (u * m).reshape(len(idx), 2 * L)
-    A = (A * m[..., None]).reshape(len(idx), 2 * L, 3)
-    AtA = np.einsum("fri,frj->fij", A, A) + 1e-12 * np.eye(3)
+    m = vis[..., None]  # lights out of view (a light almost beside the lens projects to inf) count nothing
+    u = np.where(m, u, 0.0).reshape(len(idx), 2 * L)
+    A = np.where(m[..., None], A, 0.0).reshape(len(idx), 2 * L, 3)
+    n_vis = vis.sum(axis=1)
+    few = n_vis < 2  # no parallax to measure: s = 0 (and a solvable normal matrix)
+    AtA = np.einsum("fri,frj->fij", A, A) + 1e-12 * np.eye(3) + few[:, None, None] * np.eye(3)
     Atu = np.einsum("fri,fr->fi", A, u)
     x = np.linalg.solve(AtA, Atu[..., None])[..., 0]
     r = u - np.einsum("fri,fi->fr", A, x)
-    n_vis = vis.sum(axis=1)
-    s[idx] = np.where(n_vis >= 2, np.sum(r * r, axis=1), 0.0)
+    s[idx] = np.where(few, 0.0, np.sum(r * r, axis=1))
     n_in[idx] = n_vis
     return s, n_in
 

@@ -125,6 +125,13 @@ def test_sensitivity_analytic_cases():
     P2[[1, 3]] *= 2.0
     s2, _ = offset_sensitivity(T, np.array([[V_M_S, 0, 0]]), R_cam_mrf, P2, CAM)
     np.testing.assert_allclose(s2[0], 3 * (F_PX * V_M_S / D) ** 2 / 16, rtol=2e-2)
+    # a light almost beside the lens (depth 1e-8 m: projects to inf) and frames with < 2 lights in view count 0
+    P3 = np.vstack([P, [0.0, 0.0, 1e-8]])
+    s3, n3 = offset_sensitivity(np.zeros((2, 3)), np.array([[0, 0, V_M_S], [0, 0, V_M_S]]), R_cam_mrf,
+                                P3, CAM)
+    np.testing.assert_allclose(s3, 4 * (a_px * V_M_S / D) ** 2, rtol=1e-2)
+    s4, n4 = offset_sensitivity(T, np.array([[0, 0, V_M_S]]), R_cam_mrf, P[:1], CAM)
+    assert s4[0] == 0.0 and n4[0] == 1
     # unknown position or velocity: NaN
     s, n = offset_sensitivity(np.full((1, 3), np.nan), np.zeros((1, 3)), R_cam_mrf, P, CAM)
     assert np.isnan(s[0]) and n[0] == 0
