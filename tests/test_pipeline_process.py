@@ -8,6 +8,7 @@ import json
 
 import cv2
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 from scipy.spatial.transform import Rotation
 
@@ -164,6 +165,18 @@ def test_whole_small_run_truth_truth(tmp_path):
     timed = np.isfinite(af["t_s"])
     assert af["solved"][timed].mean() > 0.9 and np.nanmedian(af["rms_px"]) < 0.5
     np.testing.assert_allclose(np.diff(af["t_s"][timed]), 1 / 30.0, atol=1e-12)
+    # the frame-time offset (digicam.frame_timing, default estimate_offset) against the simulated camera's:
+    # the LED frame's mid-exposure minus the LED time; the estimate absorbs the LDM noise and the survey's
+    # along-track errors (1 cm is 0.17 ms at 60 m/s): measured 0.64 ms off here, the bound 1.5 ms
+    meta = {k.decode(): v.decode() for k, v in pq.read_schema(run.products / "attitude_frames.parquet").metadata.items()}
+    tr = pq.read_table(run.truth / "digicam_truth.parquet", columns=["frame_index", "t_s"]).to_pydict()
+    t_led = float(json.loads((run.sensors / "timing.json").read_text())["led_activation_t_s"])
+    true_dt = tr["t_s"][tr["frame_index"].index(led_truth)] - t_led
+    est = out["summary"]["digicam"]["frame_timing"]
+    assert meta["hdtsim.frame_timing"] == est["method"] == "estimate_offset"
+    assert float(meta["hdtsim.frame_time_offset_s"]) == est["frame_time_offset_s"]
+    assert abs(est["frame_time_offset_s"] - true_dt) < 1.5e-3, (est, true_dt)
+    np.testing.assert_allclose(af["t_s"][led_truth], t_led + float(meta["hdtsim.frame_time_offset_s"]), atol=1e-9)
     # TRUTH-TRUTH position is the LDM's, with the digicam attitude in the lever arm
     assert _range_check(run, "truth_truth") < 1e-6
     pos, att = _exact_errors(run, "truth_truth")
