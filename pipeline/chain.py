@@ -257,7 +257,8 @@ def frame_time_offset(cents: list[np.ndarray], t_paper: np.ndarray, tp: TruthPos
     the configured interval that minimises J(dt) = sum_k n_k rms_k(dt)^2, the attitude plug-in re-run
     on those frames with the camera positions at t + dt (no RMS rejection; the lever arm taken with the
     prior attitude on the grid, then with the attitudes solved at the best grid point for the Brent
-    refinement and the curvature); a frame unsolved at dt adds unsolved_penalty_px2 per centroid. sigma from the curvature: var = 2 s^2 / J'', s^2 = J/(N - p)."""
+    refinement and the curvature); a frame unsolved at dt adds unsolved_penalty_px2 per centroid.
+    sigma from the curvature: var = 2 s^2 / J'', s^2 = J / (N - p), N centroid coordinates, p = 3 |S| + 1."""
     tc, dc = cfg.digicam.frame_timing, cfg.digicam
     period = 1.0 / fps_hz
     lo, hi = tc.search_lo_periods * period, tc.search_hi_periods * period
@@ -300,14 +301,11 @@ def frame_time_offset(cents: list[np.ndarray], t_paper: np.ndarray, tp: TruthPos
     def after_grid(dt_best: float) -> None:  # the lever arm with the attitudes solved at the best grid point
         lever["R"] = solved_R[dt_best]
 
-    dt, J, grid, gc, evals = search_offset(cost, lo, hi, tc.grid_points, tc.xatol_s, after_grid)
+    dt, _, grid, gc, evals = search_offset(cost, lo, hi, tc.grid_points, tc.xatol_s, after_grid)
     h = max(10 * tc.xatol_s, 2e-4)
-    Jp, Jm = cost(dt + h), cost(dt - h)
-    evals += 2
+    J, Jp, Jm = cost(dt), cost(dt + h), cost(dt - h)  # all three with the refined lever arm
+    evals += 3
     d2 = (Jp - 2 * J + Jm) / (h * h)
-    if dt not in last:
-        cost(dt)
-        evals += 1
     N = last[dt]
     dof = max(N - (3 * len(sel) + 1), 1)
     s2 = J / dof
