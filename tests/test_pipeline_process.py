@@ -168,7 +168,8 @@ def test_whole_small_run_truth_truth(tmp_path):
     # the frame-time offset (digicam.frame_timing, default estimate_offset) against the simulated camera's:
     # the LED frame's mid-exposure minus the LED time; the estimate absorbs the LDM noise and the survey's
     # along-track errors (1 cm is 0.17 ms at 60 m/s): measured 0.64 ms off here, the bound 1.5 ms
-    meta = {k.decode(): v.decode() for k, v in pq.read_schema(run.products / "attitude_frames.parquet").metadata.items()}
+    schema_meta = pq.read_schema(run.products / "attitude_frames.parquet").metadata
+    meta = {k.decode(): v.decode() for k, v in schema_meta.items()}
     tr = pq.read_table(run.truth / "digicam_truth.parquet", columns=["frame_index", "t_s"]).to_pydict()
     t_led = float(json.loads((run.sensors / "timing.json").read_text())["led_activation_t_s"])
     true_dt = tr["t_s"][tr["frame_index"].index(led_truth)] - t_led
