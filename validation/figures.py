@@ -1,4 +1,10 @@
-"""The paper's figures, from arrays (matplotlib, Agg). Each function returns a Figure."""
+"""The paper's figures, from arrays (matplotlib, Agg). Each function returns a Figure.
+
+Every figure has a fixed layout (`fixed_layout`: margins and gaps in inches, set before anything is
+drawn) instead of `tight_layout` and `savefig(bbox_inches="tight")`: each of those lays out or draws
+the whole figure once more (all its text and ticks), which was most of a figure's cost (issue 16,
+docs/metrics.md "Speed"). Histograms are one filled step patch per axes (`stairs`), not one bar
+patch per bin."""
 from __future__ import annotations
 
 from typing import Mapping, Sequence
@@ -19,9 +25,26 @@ def _c(name: str) -> str:
     return COLORS.get(name, None) or "tab:gray"
 
 
+def fixed_layout(fig, left_in: float = 0.8, right_in: float = 0.2, bottom_in: float = 0.55, top_in: float = 0.5,
+                 wspace_in: float = 0.0, hspace_in: float = 0.0):
+    """Place the figure's subplot grid with margins and gaps given in inches (matplotlib's wspace and
+    hspace are fractions of the mean axes width and height), and mark the figure so that
+    validation.html.figure_png saves it as laid out (no second, tight-bbox draw)."""
+    w, h = fig.get_size_inches()
+    gs = fig.axes[0].get_subplotspec().get_gridspec() if fig.axes else None
+    nrows, ncols = gs.get_geometry() if gs is not None else (1, 1)
+    aw = (w - left_in - right_in - (ncols - 1) * wspace_in) / ncols
+    ah = (h - bottom_in - top_in - (nrows - 1) * hspace_in) / nrows
+    fig.subplots_adjust(left=left_in / w, right=1 - right_in / w, bottom=bottom_in / h, top=1 - top_in / h,
+                        wspace=wspace_in / aw if ncols > 1 else None, hspace=hspace_in / ah if nrows > 1 else None)
+    fig.hdt_fixed_layout = True  # read by validation.html.figure_png
+    return fig
+
+
 def trajectories_figure(series: Mapping[str, dict], title: str = "Trajectories (Fig. 9)"):
     """series[name] = {"t_s", "position_m" (N,3), "euler_deg" (N,3) (yaw, pitch, roll)}."""
     fig, axes = plt.subplots(2, 3, figsize=(12, 5.5), sharex=True)
+    fixed_layout(fig, left_in=0.75, right_in=0.15, bottom_in=0.5, top_in=0.4, wspace_in=0.85, hspace_in=0.15)
     labels_p = ["x (m)", "y (m)", "z (m)"]
     labels_a = ["yaw (deg)", "pitch (deg)", "roll (deg)"]
     for name, s in series.items():
@@ -37,13 +60,13 @@ def trajectories_figure(series: Mapping[str, dict], title: str = "Trajectories (
         axes[1, k].grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
     return fig
 
 
 def trajectory_errors_figure(errors: Mapping[str, dict], title: str = "Trajectory errors against exact truth"):
     """errors[name] = {"t_s", "position_error_m" (N,), "attitude_error_mrad" (N,)}."""
     fig, axes = plt.subplots(1, 2, figsize=(12, 3.6))
+    fixed_layout(fig, left_in=0.8, right_in=0.15, bottom_in=0.5, top_in=0.4, wspace_in=0.9)
     for name, e in errors.items():
         axes[0].semilogy(e["t_s"], np.maximum(e["position_error_m"], 1e-6), color=_c(name), lw=1, label=name)
         axes[1].semilogy(e["t_s"], np.maximum(e["attitude_error_mrad"], 1e-6), color=_c(name), lw=1, label=name)
@@ -54,7 +77,6 @@ def trajectory_errors_figure(errors: Mapping[str, dict], title: str = "Trajector
         a.grid(alpha=0.3, which="both")
         a.legend(fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout()
     return fig
 
 
@@ -66,6 +88,10 @@ def point_cloud_figure(panels: Sequence[tuple[str, np.ndarray, str]], outline: n
     cols = 1 if not equal_aspect else len(panels)
     fig, axes = plt.subplots(rows, cols, figsize=(6 * cols if equal_aspect else 12, 4.5 if equal_aspect else 2.6 * rows),
                              squeeze=False)
+    if equal_aspect:
+        fixed_layout(fig, left_in=0.7, right_in=0.15, bottom_in=0.5, top_in=0.35, wspace_in=0.85)
+    else:
+        fixed_layout(fig, left_in=0.7, right_in=0.15, bottom_in=0.5, top_in=0.3, hspace_in=0.75)
     axes = axes.reshape(1, -1)
     rng = np.random.default_rng(seed)
     for ax, (title, pts, labels) in zip(axes[0], panels):
@@ -82,7 +108,6 @@ def point_cloud_figure(panels: Sequence[tuple[str, np.ndarray, str]], outline: n
         if equal_aspect:
             ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
-    fig.tight_layout()
     return fig
 
 
@@ -90,13 +115,15 @@ def residual_histograms_figure(residuals: Mapping[str, tuple[np.ndarray, np.ndar
     """residuals[name] = (r (N,), near_hazard mask (N,)): top row all samples, bottom near hazards."""
     names = list(residuals)
     fig, axes = plt.subplots(2, len(names), figsize=(4.2 * len(names), 6), squeeze=False)
+    fixed_layout(fig, left_in=0.6, right_in=0.15, bottom_in=0.5, top_in=0.85, wspace_in=0.65, hspace_in=0.85)
     bins = np.linspace(-clip_m, clip_m, 81)
     for j, name in enumerate(names):
         r, near = residuals[name]
         for i, (sel, lab) in enumerate(((np.ones(len(r), bool), "all samples"), (near, "closer to a hemisphere"))):
             x = r[sel]
             ax = axes[i, j]
-            ax.hist(np.clip(x, -clip_m, clip_m), bins=bins, color=_c(name), alpha=0.8)
+            counts, _ = np.histogram(np.clip(x, -clip_m, clip_m), bins=bins)
+            ax.stairs(counts, bins, fill=True, color=_c(name), alpha=0.8)  # one patch, not one per bin
             if len(x):
                 ax.set_title(f"{name}: {lab}\nmean {np.mean(x) * 100:.1f} cm, std {np.std(x) * 100:.1f} cm, n={len(x)}",
                              fontsize=9)
@@ -105,35 +132,48 @@ def residual_histograms_figure(residuals: Mapping[str, tuple[np.ndarray, np.ndar
             ax.set_xlabel("residual r (m)")
             ax.grid(alpha=0.3)
     fig.suptitle("Residuals of motion-corrected samples against the analytic target (Fig. 12)")
-    fig.tight_layout()
     return fig
+
+
+_CBAR = {"fraction": 0.08, "pad": 0.02, "aspect": 12}  # the maps' colour bars: slim, their labels in the slot
+
+
+def _image_height_in(width_in: float, extent: tuple[float, float, float, float], min_in: float = 0.8,
+                     max_in: float = 4.0) -> float:
+    """The height (inches) of an equal-aspect image of `extent` drawn `width_in` wide, within bounds."""
+    du, dv = abs(extent[1] - extent[0]), abs(extent[3] - extent[2])
+    return float(np.clip(width_in * dv / du, min_in, max_in)) if du > 0 and dv > 0 else 2.0
 
 
 def maps_figure(maps: Mapping[str, np.ndarray], extent: tuple[float, float, float, float], title: str,
                 thresholds: Mapping[str, float] | None = None):
     """maps: {"elevation": m, "slope_deg": deg, "roughness": m, "safety": 0 safe/1 unsafe/2 unknown}."""
     keys = [k for k in ("elevation", "slope_deg", "roughness", "safety") if k in maps]
-    fig, axes = plt.subplots(len(keys), 1, figsize=(12, 2.3 * len(keys)), squeeze=False)
+    # each panel as tall as the map's aspect makes it at the figure's width (no blank band to crop)
+    left, right, top, bottom, gap = 0.85, 0.25, 0.7, 0.5, 0.6
+    img_h = _image_height_in((12 - left - right) * (1 - _CBAR["fraction"] - _CBAR["pad"]), extent)
+    fig, axes = plt.subplots(len(keys), 1, figsize=(12, top + bottom + len(keys) * img_h + (len(keys) - 1) * gap),
+                             squeeze=False)
+    fixed_layout(fig, left_in=left, right_in=right, bottom_in=bottom, top_in=top, hspace_in=gap)
     thresholds = thresholds or {}
     for ax, k in zip(axes[:, 0], keys):
         m = np.asarray(maps[k], float)
         if k == "safety":
             cmap = ListedColormap(["#2ca02c", "#d62728", "#ffdd33"])
             im = ax.imshow(m, origin="lower", extent=extent, cmap=cmap, vmin=-0.5, vmax=2.5, interpolation="nearest")
-            cb = fig.colorbar(im, ax=ax, ticks=[0, 1, 2])
+            cb = fig.colorbar(im, ax=ax, ticks=[0, 1, 2], **_CBAR)
             cb.ax.set_yticklabels(["safe", "unsafe", "unknown"])
         elif k == "elevation":
             im = ax.imshow(m, origin="lower", extent=extent, cmap="jet", interpolation="nearest")
-            fig.colorbar(im, ax=ax, label="height (m)")
+            fig.colorbar(im, ax=ax, label="height (m)", **_CBAR)
         else:
             vmax = thresholds.get(k)
             im = ax.imshow(m, origin="lower", extent=extent, cmap="RdYlGn_r", vmin=0, vmax=vmax, interpolation="nearest")
-            fig.colorbar(im, ax=ax, label=k)
+            fig.colorbar(im, ax=ax, label=k, **_CBAR)
         ax.set_title(k)
         ax.set_ylabel("v (m)")
     axes[-1, 0].set_xlabel("u along the target (m)")
     fig.suptitle(title)
-    fig.tight_layout()
     return fig
 
 
@@ -141,7 +181,9 @@ def safe_map_with_hazards_figure(safety: np.ndarray, extent: tuple[float, float,
                                  hemispheres_uv: np.ndarray, radii_m: np.ndarray, detected: np.ndarray | None,
                                  site_uv: np.ndarray | None, lander_diameter_m: float, title: str):
     """The safe map with the true hemispheres outlined (Fig. 14); missed hazards dashed."""
-    fig, ax = plt.subplots(figsize=(12, 3.6))
+    left, right, top, bottom = 0.85, 0.15, 0.35, 0.5
+    fig, ax = plt.subplots(figsize=(12, top + bottom + _image_height_in(12 - left - right, extent, max_in=6.0)))
+    fixed_layout(fig, left_in=left, right_in=right, bottom_in=bottom, top_in=top)
     cmap = ListedColormap(["#2ca02c", "#d62728", "#ffdd33"])
     ax.imshow(safety, origin="lower", extent=extent, cmap=cmap, vmin=-0.5, vmax=2.5, interpolation="nearest", alpha=0.85)
     for k, (c, r) in enumerate(zip(hemispheres_uv, radii_m)):
@@ -156,7 +198,6 @@ def safe_map_with_hazards_figure(safety: np.ndarray, extent: tuple[float, float,
     ax.set_xlabel("u along the target (m)")
     ax.set_ylabel("v (m)")
     ax.set_title(title)
-    fig.tight_layout()
     return fig
 
 

@@ -82,8 +82,11 @@ _CHECK_SCRIPT = """
 
 
 def figure_png(fig, dpi: int = 110) -> bytes:
+    """The figure as PNG bytes, then closed. A figure laid out by validation.figures.fixed_layout is
+    saved as laid out; any other is cropped to its drawn extent (bbox_inches="tight", one more draw)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight", metadata={"Software": None})
+    tight = None if getattr(fig, "hdt_fixed_layout", False) else "tight"
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches=tight, metadata={"Software": None})
     import matplotlib.pyplot as plt
 
     plt.close(fig)
