@@ -112,12 +112,14 @@ class HazardGrading:
 def grade_hazards_on_plane(bin_uv_m: np.ndarray, exceeds: np.ndarray, safety: np.ndarray | None,
                            hazard_uv_m: np.ndarray, radius_m: np.ndarray, height_m: np.ndarray,
                            roughness_threshold_m: float, lander_diameter_m: float, band_m: float,
-                           hazard_ids: tuple[str, ...] | None = None, has_data: np.ndarray | None = None
-                           ) -> HazardGrading:
+                           hazard_ids: tuple[str, ...] | None = None, has_data: np.ndarray | None = None,
+                           distances_m: np.ndarray | None = None) -> HazardGrading:
     """The three gradings on the target plane. bin_uv_m (N, 2) bin centres, exceeds (N,) the detector's
     pre-dilation decision, safety (N,) 0 safe / 1 unsafe / 2 unknown (None: the safe-map grading is
     not available and reads all False); hazard_uv_m (H, 2) the hazards' axes (apex) on the plane.
-    Hazards graded: every hemisphere with radius >= threshold or |height - threshold| <= band."""
+    Hazards graded: every hemisphere with radius >= threshold or |height - threshold| <= band.
+    `distances_m` (N, H): the bin-to-axis distances on the plane when the caller has them (else
+    computed from bin_uv_m and hazard_uv_m)."""
     B = np.asarray(bin_uv_m, float).reshape(-1, 2)
     ex = np.asarray(exceeds, bool).ravel()
     C = np.asarray(hazard_uv_m, float).reshape(-1, 2)
@@ -131,7 +133,13 @@ def grade_hazards_on_plane(bin_uv_m: np.ndarray, exceeds: np.ndarray, safety: np
     C, R, h, margin, true = C[idx], R[idx], h[idx], margin[idx], true[idx]
     ids = tuple(ids[i] for i in idx)
     has = np.ones(len(B), bool) if has_data is None else np.asarray(has_data, bool).ravel()
-    d = np.linalg.norm(B[:, None, :] - C[None, :, :], axis=2) if len(C) else np.zeros((len(B), 0))  # (N, H)
+    if distances_m is not None:
+        d = np.asarray(distances_m, float)
+        if d.shape != (len(B), len(sel)):
+            raise ValueError(f"distances_m: shape {d.shape}, expected {(len(B), len(sel))} (bins, hazards)")
+        d = d[:, idx]
+    else:
+        d = np.linalg.norm(B[:, None, :] - C[None, :, :], axis=2) if len(C) else np.zeros((len(B), 0))  # (N, H)
     inside = d <= R[None, :] + 1e-9
     pre = np.any(ex[:, None] & inside, axis=0)
     foot = np.any(ex[:, None] & (d <= lander_diameter_m / 2.0 + 1e-9), axis=0)
@@ -163,31 +171,47 @@ def plane_uv(truth: TargetTruth, p_mrf: np.ndarray) -> np.ndarray:
 
 def grade_hazards(truth: TargetTruth, bin_centres_mrf_m: np.ndarray, exceeds: np.ndarray, safety: np.ndarray | None,
                   roughness_threshold_m: float, lander_diameter_m: float, band_m: float,
-                  has_data: np.ndarray | None = None) -> HazardGrading:
-    """The three gradings of a run's maps against the analytic target's hemispheres."""
+                  has_data: np.ndarray | None = None, distances_m: np.ndarray | None = None) -> HazardGrading:
+    """The three gradings of a run's maps against the analytic target's hemispheres; `distances_m`:
+    bin_hemisphere_distances_m(truth, bin_centres_mrf_m) when the caller has it (detect_hazards's)."""
     C = truth.hemi_center_mrf_m
     if not len(truth.hemi_radius_m):
         C = np.zeros((0, 3))
     height = truth.hemisphere_height_m() if len(C) else np.zeros(0)
     return grade_hazards_on_plane(plane_uv(truth, bin_centres_mrf_m), exceeds, safety,
                                   plane_uv(truth, C) if len(C) else np.zeros((0, 2)), truth.hemi_radius_m, height,
-                                  roughness_threshold_m, lander_diameter_m, band_m, tuple(truth.hemi_ids), has_data)
+                                  roughness_threshold_m, lander_diameter_m, band_m, tuple(truth.hemi_ids), has_data,
+                                  distances_m)
+
+
+def bin_hemisphere_distances_m(truth: TargetTruth, bin_centres_mrf_m: np.ndarray) -> np.ndarray:
+    """(N, H) distances on the target plane from each bin centre to each hemisphere's axis (all
+    hemispheres of `truth`): what detect_hazards compares with the radii. Computed once per map and
+    passed to each detect_hazards call on that map (`distances_m`)."""
+    centres = np.asarray(bin_centres_mrf_m, float).reshape(-1, 3)
+    if not len(truth.hemi_radius_m):
+        return np.zeros((len(centres), 0))
+    c_plane = _project(truth, truth.hemi_center_mrf_m)
+    b_plane = _project(truth, centres)
+    return np.linalg.norm(b_plane[:, None, :] - c_plane[None, :, :], axis=2)
 
 
 def detect_hazards(truth: TargetTruth, bin_centres_mrf_m: np.ndarray, exceeds: np.ndarray, bin_size_m: float,
                    roughness_threshold_m: float, has_data: np.ndarray | None = None,
-                   lander_diameter_m: float = 0.0) -> HazardDetection:
-    """Grade an exceedance map (bins given by their centres in the MRF) against the true hazards."""
+                   lander_diameter_m: float = 0.0, distances_m: np.ndarray | None = None) -> HazardDetection:
+    """Grade an exceedance map (bins given by their centres in the MRF) against the true hazards;
+    `distances_m`: bin_hemisphere_distances_m(truth, bin_centres_mrf_m) when the caller has it."""
     centres = np.asarray(bin_centres_mrf_m, float).reshape(-1, 3)
     exceeds = np.asarray(exceeds, bool).ravel()
     has_data = np.ones(len(centres), bool) if has_data is None else np.asarray(has_data, bool).ravel()
     idx = truth.true_hazards(roughness_threshold_m)
-    c_plane = _project(truth, truth.hemi_center_mrf_m) if len(truth.hemi_radius_m) else np.zeros((0, 3))
-    b_plane = _project(truth, centres)
-    d = np.linalg.norm(b_plane[:, None, :] - c_plane[None, :, :], axis=2) if len(c_plane) else np.zeros((len(centres), 0))
+    d = bin_hemisphere_distances_m(truth, centres) if distances_m is None else distances_m
+    if d.shape != (len(centres), len(truth.hemi_radius_m)):
+        raise ValueError(f"distances_m: shape {d.shape}, expected {(len(centres), len(truth.hemi_radius_m))} "
+                         "(bins, hemispheres)")
     inside = d <= truth.hemi_radius_m[None, :]
-    detected = np.array([bool(np.any(exceeds & inside[:, i])) for i in idx], bool)  # per hazard, not per bin
-    n_bins = np.array([int(np.sum(has_data & inside[:, i])) for i in idx], int)
+    detected = np.any(exceeds[:, None] & inside[:, idx], axis=0).astype(bool)  # per hazard, not per bin
+    n_bins = np.sum(has_data[:, None] & inside[:, idx], axis=0).astype(int)
     reach = truth.hemi_radius_m[None, :] + lander_diameter_m / 2.0 + bin_size_m
     near_any = np.any(d <= reach, axis=1) if d.shape[1] else np.zeros(len(centres), bool)
     fa_area = float(np.sum(exceeds & ~near_any) * bin_size_m**2)

@@ -99,21 +99,35 @@ def bows_from_document(doc: dict[str, Any]) -> dict[str, float]:
     return {b["id"]: float(b["bow_m"]) for b in (doc.get("as_built") or {}).get("boards", [])}
 
 
-def _exceeds(maps: dict[str, np.ndarray], roughness_threshold_m: float, slope_threshold_deg: float) -> np.ndarray:
-    """The detector's own decision when it gives one, else its maps at the grading thresholds (as
-    validation/validate.py grades)."""
+def read_maps(path) -> dict[str, np.ndarray]:
+    """Every array of a products/maps_<name>.npz (read whole, the file closed)."""
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+def map_bin_centres_mrf_m(maps: dict[str, np.ndarray]) -> np.ndarray:
+    """(N, 3) MRF centres of a map's bins, in the map's raveled (v, u) order."""
+    U, V = np.meshgrid(maps["u_centres_m"], maps["v_centres_m"])
+    centres = maps["frame_origin_m"] + U[..., None] * maps["frame_e_u"] + V[..., None] * maps["frame_e_v"]
+    return centres.reshape(-1, 3)
+
+
+def map_exceeds(maps: dict[str, np.ndarray], roughness_threshold_m: float, slope_threshold_deg: float) -> np.ndarray:
+    """(N,) raveled: the detector's own decision when it gives one (a plugged-in detector is graded on
+    what it flagged), else its roughness/slope maps at the grading thresholds (>=)."""
     if "exceeds" in maps:
-        return maps["exceeds"].astype(bool)
+        return maps["exceeds"].astype(bool).ravel()
     return ((np.nan_to_num(maps["roughness_m"], nan=0.0) >= roughness_threshold_m)
-            | (np.nan_to_num(maps["slope_deg"], nan=0.0) >= slope_threshold_deg))
+            | (np.nan_to_num(maps["slope_deg"], nan=0.0) >= slope_threshold_deg)).ravel()
 
 
 def truth_model_section(run, surveyed: TargetTruth, built: TargetTruth, built_doc: dict[str, Any],
                         wall_points: dict[str, np.ndarray], roughness_threshold_m: float, slope_threshold_deg: float,
-                        shape_gate_m: float) -> dict[str, Any]:
+                        shape_gate_m: float, maps: dict[str, dict[str, np.ndarray]] | None = None) -> dict[str, Any]:
     """metrics.json's `truth_model`: the truth model's error, and the same-shape (`wall_points`: each
-    trajectory's motion-corrected samples on the wall, MRF) and same-hazards (products/maps_*.npz)
-    gradings against the as-built wall beside those against the as-surveyed model in `shape`/`hazards`."""
+    trajectory's motion-corrected samples on the wall, MRF) and same-hazards (products/maps_*.npz;
+    `maps`: those the caller has read, by trajectory name, else read here) gradings against the
+    as-built wall beside those against the as-surveyed model in `shape`/`hazards`."""
     from hdtsim.validation.hazard_metrics import detect_hazards
     from hdtsim.validation.shape_metrics import shape_residuals
 
@@ -123,16 +137,18 @@ def truth_model_section(run, surveyed: TargetTruth, built: TargetTruth, built_do
     for name, pts in wall_points.items():
         shape[name] = shape_residuals(pts, built, max_abs_m=shape_gate_m).summary()
     for name in ("truth_truth", "flight", "flight_truth"):
-        mp = run.products / f"maps_{name}.npz"
-        if not mp.exists():
-            continue
-        with np.load(mp) as z:
-            maps = {k: z[k] for k in z.files}
-        U, V = np.meshgrid(maps["u_centres_m"], maps["v_centres_m"])
-        centres = maps["frame_origin_m"] + U[..., None] * maps["frame_e_u"] + V[..., None] * maps["frame_e_v"]
-        det = detect_hazards(built, centres.reshape(-1, 3), _exceeds(maps, roughness_threshold_m, slope_threshold_deg).ravel(),
-                             float(maps["bin_m"]), roughness_threshold_m, has_data=(maps["count"] > 0).ravel(),
-                             lander_diameter_m=float(maps["lander_diameter_m"]))
+        if maps is not None:
+            if name not in maps:
+                continue
+            mz = maps[name]
+        else:
+            mp = run.products / f"maps_{name}.npz"
+            if not mp.exists():
+                continue
+            mz = read_maps(mp)
+        det = detect_hazards(built, map_bin_centres_mrf_m(mz), map_exceeds(mz, roughness_threshold_m, slope_threshold_deg),
+                             float(mz["bin_m"]), roughness_threshold_m, has_data=(mz["count"] > 0).ravel(),
+                             lander_diameter_m=float(mz["lander_diameter_m"]))
         s = det.summary()
         s["per_hazard"] = [{"id": h, "radius_m": float(r), "detected": bool(d)}
                            for h, r, d in zip(det.hazard_ids, det.radius_m, det.detected)]

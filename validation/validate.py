@@ -43,10 +43,11 @@ from hdtsim.core.sensors import TRAJECTORY_SCHEMA, read_alignment
 from hdtsim.core.trajectory import EstimatedTrajectory, place_samples
 from hdtsim.targets.build import SURVEYED_JSON
 from hdtsim.targets.io import read_target_json
-from hdtsim.validation.hazard_metrics import detect_hazards, footprint_on_wall, grade_hazards, site_truly_safe
+from hdtsim.validation.hazard_metrics import (bin_hemisphere_distances_m, detect_hazards, footprint_on_wall,
+                                              grade_hazards, site_truly_safe)
 from hdtsim.validation.shape_metrics import shape_residuals
 from hdtsim.validation.trajectory_metrics import phase_masks, trajectory_errors
-from hdtsim.validation.truth_model import truth_model_section
+from hdtsim.validation.truth_model import map_bin_centres_mrf_m, map_exceeds, read_maps, truth_model_section
 
 TRAJECTORY_NAMES = ("exact", "truth_truth", "flight", "flight_truth", "lidar_aided", "lidar_trn")
 LIDAR_NAV_NAMES = ("lidar_aided", "lidar_trn")  # their products/registration_<name>.parquet is summarised
@@ -138,7 +139,8 @@ def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshol
         est = read_trajectory(p)
         estimates[name] = est
         t = est.t[exact.inside(est.t)]
-        err = trajectory_errors(t, est.position_at(t), est.rotation_at(t), exact.position_at(t), exact.rotation_at(t))
+        p_est, R_est = est.position_at(t), est.rotation_at(t)  # evaluated once: the errors and the plots
+        err = trajectory_errors(t, p_est, R_est, exact.position_at(t), exact.rotation_at(t))
         m = err.summary()
         m["by_phase"] = {ph: err.summary(mask) for ph, mask in phase_masks(t, phases).items()}
         if t_pulses is not None:  # where motion correction uses the estimate: at the LIDAR pulses
@@ -149,7 +151,7 @@ def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshol
         metrics["trajectory"][name] = m
         if m["pos_rms_m"] > DIVERGED_POS_RMS_M:
             diverged[name] = m["pos_rms_m"]
-        plots["trajectories"][name] = {"t_s": t, "position_m": est.position_at(t), "euler_deg": _euler_deg(est.rotation_at(t))}
+        plots["trajectories"][name] = {"t_s": t, "position_m": p_est, "euler_deg": _euler_deg(R_est)}
         plots["errors"][name] = {"t_s": t, "position_error_m": err.position_error_norm_m,
                                  "attitude_error_mrad": 1e3 * err.attitude_error_rad}
     metrics["trajectory"]["exact"] = {"pos_rms_m": 0.0, "pos_max_m": 0.0, "att_rms_mrad": 0.0, "att_max_mrad": 0.0,
@@ -197,6 +199,8 @@ def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshol
     # ------------------------------------------------------------------ same hazards
     hz_idx = truth.true_hazards(roughness_threshold_m)
     metrics["hazards"]["n_true"] = int(len(hz_idx))
+    maps_of = {name: read_maps(run.products / f"maps_{name}.npz") for name in TRAJECTORY_NAMES[1:]
+               if (run.products / f"maps_{name}.npz").exists()}  # read once: here and truth_model_section
     per_hazard_info = _hazard_sampling(truth, hz_idx, clouds.get("exact"), lid)
     for name in TRAJECTORY_NAMES[1:]:
         mp = run.products / f"maps_{name}.npz"
@@ -204,32 +208,29 @@ def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshol
             metrics["hazards"][name] = {"skipped": metrics["shape"][name]["skipped"]}
             metrics["site"][name] = {"skipped": metrics["shape"][name]["skipped"]}
             continue
-        if not mp.exists():
+        if name not in maps_of:
             metrics["hazards"][name] = {"skipped": f"no products/maps_{name}.npz (no hazard maps from {name})"}
             metrics["site"][name] = {"skipped": f"no products/site_{name}.json"}
             continue
-        with np.load(mp) as z:
-            maps = {k: z[k] for k in z.files}
-        U, V = np.meshgrid(maps["u_centres_m"], maps["v_centres_m"])
-        centres = (maps["frame_origin_m"] + U[..., None] * maps["frame_e_u"] + V[..., None] * maps["frame_e_v"])
-        rough, slope = maps["roughness_m"], maps["slope_deg"]
-        if "exceeds" in maps:  # the detector's own decision: a plugged-in detector is graded on what it flagged
-            exceeds = maps["exceeds"].astype(bool)
-        else:  # a detector that does not say: its roughness/slope maps at the grading thresholds (>=)
-            exceeds = (np.nan_to_num(rough, nan=0.0) >= roughness_threshold_m) | (np.nan_to_num(slope, nan=0.0) >= slope_threshold_deg)
-        det = detect_hazards(truth, centres.reshape(-1, 3), exceeds.ravel(), float(maps["bin_m"]), roughness_threshold_m,
-                             has_data=(maps["count"] > 0).ravel(), lander_diameter_m=float(maps["lander_diameter_m"]))
+        maps = maps_of[name]
+        centres = map_bin_centres_mrf_m(maps)
+        exceeds = map_exceeds(maps, roughness_threshold_m, slope_threshold_deg)
+        dist = bin_hemisphere_distances_m(truth, centres)  # once: both detections and the three gradings
+        det = detect_hazards(truth, centres, exceeds, float(maps["bin_m"]), roughness_threshold_m,
+                             has_data=(maps["count"] > 0).ravel(), lander_diameter_m=float(maps["lander_diameter_m"]),
+                             distances_m=dist)
         s = det.summary()
         # false alarms where the truth has neither a hemisphere nor a hole (a gap between vans, the wall's
         # edge) in the footprint: the pipeline flags holes (pipeline.hazards.holes_are_hazards)
-        on_col = footprint_on_wall(truth, centres.reshape(-1, 3), float(maps["lander_diameter_m"]) / 2.0)
-        det_nh = detect_hazards(truth, centres.reshape(-1, 3), exceeds.ravel() & on_col, float(maps["bin_m"]),
-                                roughness_threshold_m, lander_diameter_m=float(maps["lander_diameter_m"]))
+        on_col = footprint_on_wall(truth, centres, float(maps["lander_diameter_m"]) / 2.0)
+        det_nh = detect_hazards(truth, centres, exceeds & on_col, float(maps["bin_m"]),
+                                roughness_threshold_m, lander_diameter_m=float(maps["lander_diameter_m"]),
+                                distances_m=dist)
         s["false_alarm_area_off_holes_m2"] = det_nh.false_alarm_area_m2
         band = at_threshold_band_m(metrics["shape"].get(name), metrics["shape"].get("exact"), at_threshold_sigmas)
-        grading = grade_hazards(truth, centres.reshape(-1, 3), exceeds.ravel(), maps["safety"].ravel(),
+        grading = grade_hazards(truth, centres, exceeds, maps["safety"].ravel(),
                                 roughness_threshold_m, float(maps["lander_diameter_m"]), band,
-                                has_data=(maps["count"] > 0).ravel())
+                                has_data=(maps["count"] > 0).ravel(), distances_m=dist)
         s["gradings"] = grading.summary()
         s["at_threshold_sigmas"] = float(at_threshold_sigmas)
         s["by_hazard"] = grading.by_hazard()
@@ -258,7 +259,8 @@ def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshol
     metrics["lidar_nav"] = lidar_nav_metrics(run, metrics["trajectory"])
     metrics["truth_model"] = truth_model_section(run, truth, built, built_doc,
                                                  {n: clouds[n][1][sel] for n, sel in wall_sel.items()},
-                                                 roughness_threshold_m, slope_threshold_deg, shape_gate_m)
+                                                 roughness_threshold_m, slope_threshold_deg, shape_gate_m,
+                                                 maps=maps_of)
     metrics["paper"] = PAPER
     return Validation(metrics, plots)
 
