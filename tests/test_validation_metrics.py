@@ -200,3 +200,44 @@ def test_report_rows_state_no_site_and_the_gradings():
     assert sites["site.truth_truth"].status == "warn" and "no safe bin in the map" in sites["site.truth_truth"].reason
     assert sites["site.flight_truth"].status == "pass"
 
+
+
+def test_shared_distance_matrix_gives_the_same_detections_and_gradings(small_run):
+    """validate computes one bin-to-hemisphere distance matrix per map and hands it to both
+    detections and the three gradings (issue 16): the answers are those computed without it, the
+    matrix really is used, and one of the wrong shape is refused."""
+    from hdtsim.targets.io import read_target_json
+    from hdtsim.validation.hazard_metrics import bin_hemisphere_distances_m, detect_hazards, grade_hazards
+
+    run, _ = small_run
+    truth, _ = read_target_json(run.truth / "target.json")
+    b = 0.25
+    uu, vv = np.meshgrid(np.arange(0, truth.wall_length_m, b) + b / 2, np.arange(0, truth.wall_height_m, b) + b / 2)
+    centres = np.column_stack([uu.ravel(), vv.ravel(), np.full(uu.size, 0.019)]) @ truth.R_mrf_wall.T + truth.t_mrf_wall_m
+    rng = np.random.default_rng(3)
+    exceeds = rng.random(len(centres)) < 0.2
+    safety = rng.integers(0, 3, len(centres))
+    has = rng.random(len(centres)) < 0.9
+    d = bin_hemisphere_distances_m(truth, centres)
+    assert d.shape == (len(centres), len(truth.hemi_radius_m))
+    # the analytic distance on the plane: the first hemisphere's own centre bin is within half a bin diagonal
+    proj = centres - np.outer(truth.plane.signed_distance_m(centres), truth.plane.normal)
+    c0 = truth.hemi_center_mrf_m[0] - truth.plane.signed_distance_m(truth.hemi_center_mrf_m[:1])[0] * truth.plane.normal
+    np.testing.assert_allclose(d[:, 0], np.linalg.norm(proj - c0, axis=1), atol=1e-12)
+    kw = dict(has_data=has, lander_diameter_m=3.0)
+    a, s = detect_hazards(truth, centres, exceeds, b, 0.5, **kw), detect_hazards(truth, centres, exceeds, b, 0.5,
+                                                                                 distances_m=d, **kw)
+    assert a.summary() == s.summary() and np.array_equal(a.n_bins_in_footprint, s.n_bins_in_footprint)
+    ga = grade_hazards(truth, centres, exceeds, safety, 0.5, 3.0, 0.05, has_data=has)
+    gs = grade_hazards(truth, centres, exceeds, safety, 0.5, 3.0, 0.05, has_data=has, distances_m=d)
+    assert ga.summary() == gs.summary() and ga.by_hazard() == gs.by_hazard()
+    far = np.full_like(d, 1e6)  # every bin far from every hemisphere: nothing found, all exceedance false alarm
+    f = detect_hazards(truth, centres, exceeds, b, 0.5, distances_m=far).summary()
+    assert a.summary()["n_detected"] > 0 and f["n_detected"] == 0
+    assert f["false_alarm_area_m2"] == pytest.approx(exceeds.sum() * b * b)
+    assert grade_hazards(truth, centres, exceeds, safety, 0.5, 3.0, 0.05, distances_m=far).summary()[
+        "pre_dilation"]["n_detected"] == 0
+    with pytest.raises(ValueError, match="distances_m"):
+        detect_hazards(truth, centres, exceeds, b, 0.5, distances_m=d[:, :-1])
+    with pytest.raises(ValueError, match="distances_m"):
+        grade_hazards(truth, centres, exceeds, safety, 0.5, 3.0, 0.05, distances_m=d[:-1])

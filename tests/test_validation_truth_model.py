@@ -80,3 +80,37 @@ def test_built_run_writes_both_models(small_run):
     assert np.abs(built.hemi_radius_m - nominal).max() > 1e-4
     e = truth_model_error(model, built, {b["id"]: b["bow_m"] for b in doc["as_built"]["boards"]})
     assert 1e-4 < e["hemispheres"]["apex_height_error_m"]["std"] < 0.02
+
+
+def test_section_reuses_the_maps_it_is_given(small_run, tmp_path):
+    """truth_model_section grades the maps validate_run has already read (issue 16: read once): given
+    them it answers as when it reads products/maps_*.npz itself; given other maps, it grades those."""
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.targets.io import read_target_json
+    from hdtsim.validation.truth_model import map_bin_centres_mrf_m, read_maps, truth_model_section
+
+    src, _ = small_run
+    built, doc = read_target_json(src.truth / "target.json")
+    model, _ = read_target_json(src.truth / "target_surveyed.json")
+    run = RunDir(tmp_path / "run").create()
+    b = 0.25
+    u = np.arange(0, built.wall_length_m, b) + b / 2
+    v = np.arange(0, built.wall_height_m, b) + b / 2
+    maps = {"u_centres_m": u, "v_centres_m": v, "frame_origin_m": built.t_mrf_wall_m,
+            "frame_e_u": built.R_mrf_wall[:, 0], "frame_e_v": built.R_mrf_wall[:, 1], "bin_m": np.float64(b),
+            "lander_diameter_m": np.float64(3.0), "count": np.ones((len(v), len(u)), int)}
+    c = map_bin_centres_mrf_m(maps)
+    d = np.linalg.norm(c[:, None] - built.hemi_center_mrf_m[None], axis=2)
+    near = np.any(d <= 0.5 * built.hemi_radius_m, axis=1).reshape(len(v), len(u))
+    maps.update(roughness_m=np.where(near, 0.8, 0.0), slope_deg=np.zeros_like(near, float))
+    np.savez(run.products / "maps_truth_truth.npz", **maps)
+    args = (model, built, doc, {}, 0.5, 15.0, 1.5)
+    own = truth_model_section(run, *args)["as_built"]["hazards"]
+    given = truth_model_section(run, *args, maps={"truth_truth": read_maps(run.products / "maps_truth_truth.npz")})
+    assert given["as_built"]["hazards"] == own
+    n_true = int((built.hemi_radius_m >= 0.5).sum())
+    assert own["truth_truth"]["n_true"] == n_true == own["truth_truth"]["n_detected"] > 0
+    blank = {**maps, "roughness_m": np.zeros_like(maps["roughness_m"])}
+    none = truth_model_section(run, *args, maps={"truth_truth": blank})["as_built"]["hazards"]
+    assert none["truth_truth"]["n_detected"] == 0
+    assert truth_model_section(run, *args, maps={})["as_built"]["hazards"] == {}
