@@ -25,6 +25,12 @@ def _c(name: str) -> str:
     return COLORS.get(name, None) or "tab:gray"
 
 
+# Titles at a fixed height just above the axes: matplotlib's automatic title position (titley None)
+# measures the axes' top tick labels at every draw to lift the title over them, and none of these
+# figures has top tick labels (a fifth of a histogram panel's drawing time).
+_TITLE_Y = 1.0
+
+
 def fixed_layout(fig, left_in: float = 0.8, right_in: float = 0.2, bottom_in: float = 0.55, top_in: float = 0.5,
                  wspace_in: float = 0.0, hspace_in: float = 0.0):
     """Place the figure's subplot grid with margins and gaps given in inches (matplotlib's wspace and
@@ -104,7 +110,7 @@ def point_cloud_figure(panels: Sequence[tuple[str, np.ndarray, str]], outline: n
         xl, yl = labels.split("|")
         ax.set_xlabel(xl)
         ax.set_ylabel(yl)
-        ax.set_title(title)
+        ax.set_title(title, y=_TITLE_Y)
         if equal_aspect:
             ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
@@ -126,9 +132,9 @@ def residual_histograms_figure(residuals: Mapping[str, tuple[np.ndarray, np.ndar
             ax.stairs(counts, bins, fill=True, color=_c(name), alpha=0.8)  # one patch, not one per bin
             if len(x):
                 ax.set_title(f"{name}: {lab}\nmean {np.mean(x) * 100:.1f} cm, std {np.std(x) * 100:.1f} cm, n={len(x)}",
-                             fontsize=9)
+                             fontsize=9, y=_TITLE_Y)
             else:
-                ax.set_title(f"{name}: {lab}\n(no samples)", fontsize=9)
+                ax.set_title(f"{name}: {lab}\n(no samples)", fontsize=9, y=_TITLE_Y)
             ax.set_xlabel("residual r (m)")
             ax.grid(alpha=0.3)
     fig.suptitle("Residuals of motion-corrected samples against the analytic target (Fig. 12)")
@@ -170,7 +176,7 @@ def maps_figure(maps: Mapping[str, np.ndarray], extent: tuple[float, float, floa
             vmax = thresholds.get(k)
             im = ax.imshow(m, origin="lower", extent=extent, cmap="RdYlGn_r", vmin=0, vmax=vmax, interpolation="nearest")
             fig.colorbar(im, ax=ax, label=k, **_CBAR)
-        ax.set_title(k)
+        ax.set_title(k, y=_TITLE_Y)
         ax.set_ylabel("v (m)")
     axes[-1, 0].set_xlabel("u along the target (m)")
     fig.suptitle(title)
@@ -197,7 +203,7 @@ def safe_map_with_hazards_figure(safety: np.ndarray, extent: tuple[float, float,
     ax.set_aspect("equal")
     ax.set_xlabel("u along the target (m)")
     ax.set_ylabel("v (m)")
-    ax.set_title(title)
+    ax.set_title(title, y=_TITLE_Y)
     return fig
 
 
