@@ -131,6 +131,9 @@ def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshol
     lidar_path = run.root / LIDAR_FILE
     lid = read_table(lidar_path, LIDAR_SCHEMA) if lidar_path.exists() else None  # read once, used below
     t_pulses = None if lid is None else np.unique(np.asarray(lid["t_s"], float)[np.isfinite(lid["t_s"])])
+    if t_pulses is not None:  # the exact trajectory at the pulses, once for every estimate (pointwise splines)
+        t_pulses = t_pulses[exact.inside(t_pulses)]
+        p_exact_pulses, R_exact_pulses = exact.position_at(t_pulses), exact.rotation_at(t_pulses)
     for name in TRAJECTORY_NAMES[1:]:
         p = run.products / f"traj_{name}.parquet"
         if not p.exists():
@@ -144,9 +147,9 @@ def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshol
         m = err.summary()
         m["by_phase"] = {ph: err.summary(mask) for ph, mask in phase_masks(t, phases).items()}
         if t_pulses is not None:  # where motion correction uses the estimate: at the LIDAR pulses
-            tp = t_pulses[exact.inside(t_pulses) & est.inside(t_pulses)]
-            ep = trajectory_errors(tp, est.position_at(tp), est.rotation_at(tp), exact.position_at(tp),
-                                   exact.rotation_at(tp))
+            on = est.inside(t_pulses)
+            tp = t_pulses[on]
+            ep = trajectory_errors(tp, est.position_at(tp), est.rotation_at(tp), p_exact_pulses[on], R_exact_pulses[on])
             m["at_lidar_pulses"] = ep.summary()
         metrics["trajectory"][name] = m
         if m["pos_rms_m"] > DIVERGED_POS_RMS_M:
@@ -203,7 +206,6 @@ def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshol
                if (run.products / f"maps_{name}.npz").exists()}  # read once: here and truth_model_section
     per_hazard_info = _hazard_sampling(truth, hz_idx, clouds.get("exact"), lid)
     for name in TRAJECTORY_NAMES[1:]:
-        mp = run.products / f"maps_{name}.npz"
         if name in diverged:
             metrics["hazards"][name] = {"skipped": metrics["shape"][name]["skipped"]}
             metrics["site"][name] = {"skipped": metrics["shape"][name]["skipped"]}
