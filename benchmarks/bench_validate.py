@@ -1,6 +1,6 @@
 """The validate stage's cost, by part and by figure (issue 16): wall and CPU seconds, medians of repeats.
 
-    .venv/bin/python benchmarks/bench_validate.py RUN [--repeat N]
+    .venv/bin/python benchmarks/bench_validate.py RUN [--repeat N] [--stage-only]
 
 RUN is a finished run directory (e.g. `hdtsim run hdt1b --out RUN`); it is copied, without its
 validation/, into a temporary directory and graded there (RUN is not touched). Printed, with the
@@ -10,7 +10,8 @@ machine and its load average (a shared machine: compare CPU seconds):
     serially (wall, CPU, PNG size), then their sum;
   - the whole stage (validation.stage.validate_and_report: metrics.json, report.html, figures/*.png)
     with the figures drawn in forked workers (the default where the machine has 2+ CPUs) and drawn
-    here, one after the other (workers=1): wall and CPU including the workers'.
+    here, one after the other (workers=1), the two modes interleaved: wall and CPU including the
+    workers' (--stage-only: this alone).
 It uses only the validation package's public functions, so the same file measures an older tree:
 `PYTHONPATH=OTHER_TREE python benchmarks/bench_validate.py RUN` (its "before" figures, docs/metrics.md
 "Speed (issue 16)").
@@ -50,6 +51,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", type=Path, help="a finished run directory (not modified)")
     ap.add_argument("--repeat", type=int, default=3, help="repeats of each measurement (median printed)")
+    ap.add_argument("--stage-only", action="store_true", help="only the whole stage, forked and serial")
     args = ap.parse_args()
     if not (args.run / "manifest.json").is_file():
         raise SystemExit(f"error: {args.run}: not a finished run directory (no manifest.json)")
@@ -83,43 +85,47 @@ def main() -> None:
             return validate_run(run, roughness_threshold_m=getattr(hz, "roughness_threshold_m", 0.5),
                                 slope_threshold_deg=getattr(hz, "slope_threshold_deg", 15.0))
 
-        grade()  # first call: file cache and lazy imports, untimed
-        runs = [timed(grade) for _ in range(args.repeat)]
-        val = runs[-1][0]
-        print(f"{'validate_run (grading)':34s} wall {statistics.median(r[1] for r in runs):6.2f}  "
-              f"cpu {statistics.median(r[2] for r in runs):6.2f}")
-        val.metrics["verdicts"] = judge(_clean(val.metrics), sc.to_dict(), None).to_json()
-
         jobs: list = []
-        queue = H.HtmlReport.render_figures
-        H.HtmlReport.render_figures = lambda self, workers=None: jobs.extend(
-            p for p in self.parts if isinstance(p, H.FigureJob))
-        try:
-            build_report(val, {**manifest, "config": sc.to_dict()})
-        finally:
-            H.HtmlReport.render_figures = queue
-        jobs[0].png()  # the first figure of a process pays font and mathtext caches: untimed
-        tot_w = tot_c = 0.0
-        for job in jobs:
-            r = [timed(job.png) for _ in range(args.repeat)]
-            w, c = statistics.median(x[1] for x in r), statistics.median(x[2] for x in r)
-            tot_w, tot_c = tot_w + w, tot_c + c
-            print(f"  figure {str(job.name):25s} wall {w:6.2f}  cpu {c:6.2f}  {len(r[-1][0]) / 1e3:7.1f} kB")
-        print(f"{'  figures, sum (serial)':34s} wall {tot_w:6.2f}  cpu {tot_c:6.2f}  ({len(jobs)} figures)")
+        if not args.stage_only:
+            grade()  # first call: file cache and lazy imports, untimed
+            runs = [timed(grade) for _ in range(args.repeat)]
+            val = runs[-1][0]
+            print(f"{'validate_run (grading)':34s} wall {statistics.median(r[1] for r in runs):6.2f}  "
+                  f"cpu {statistics.median(r[2] for r in runs):6.2f}")
+            val.metrics["verdicts"] = judge(_clean(val.metrics), sc.to_dict(), None).to_json()
 
-        for label, workers in (("stage, figures in forked workers", None), ("stage, figures drawn here", 1)):
-            default = H.figure_workers
-            if workers is not None:
-                H.figure_workers = lambda n, _w=workers: _w
+            queue = H.HtmlReport.render_figures
+            H.HtmlReport.render_figures = lambda self, workers=None: jobs.extend(
+                p for p in self.parts if isinstance(p, H.FigureJob))
             try:
-                n_w = H.figure_workers(len(jobs))
-                r = []
-                for _ in range(args.repeat):
-                    shutil.rmtree(work / "validation", ignore_errors=True)
-                    r.append(timed(lambda: validate_and_report(run, sc, manifest=manifest)))
+                build_report(val, {**manifest, "config": sc.to_dict()})
             finally:
-                H.figure_workers = default
-            print(f"{label + f' ({n_w})':34s} wall {statistics.median(x[1] for x in r):6.2f}  "
+                H.HtmlReport.render_figures = queue
+            jobs[0].png()  # the first figure of a process pays font and mathtext caches: untimed
+            tot_w = tot_c = 0.0
+            for job in jobs:
+                r = [timed(job.png) for _ in range(args.repeat)]
+                w, c = statistics.median(x[1] for x in r), statistics.median(x[2] for x in r)
+                tot_w, tot_c = tot_w + w, tot_c + c
+                print(f"  figure {str(job.name):25s} wall {w:6.2f}  cpu {c:6.2f}  {len(r[-1][0]) / 1e3:7.1f} kB")
+            print(f"{'  figures, sum (serial)':34s} wall {tot_w:6.2f}  cpu {tot_c:6.2f}  ({len(jobs)} figures)")
+
+        modes = (("stage, figures in forked workers", None), ("stage, figures drawn here", 1))
+        res: dict[str, list] = {label: [] for label, _ in modes}
+        n_w = {}
+        for _ in range(args.repeat):  # the two modes interleaved: a drifting load biases neither
+            for label, workers in modes:
+                default = H.figure_workers
+                if workers is not None:
+                    H.figure_workers = lambda n, _w=workers: _w
+                try:
+                    n_w[label] = H.figure_workers(max(len(jobs), 13))  # hdt1b's report: 13 figures
+                    shutil.rmtree(work / "validation", ignore_errors=True)
+                    res[label].append(timed(lambda: validate_and_report(run, sc, manifest=manifest)))
+                finally:
+                    H.figure_workers = default
+        for label, r in res.items():
+            print(f"{label + f' ({n_w[label]})':34s} wall {statistics.median(x[1] for x in r):6.2f}  "
                   f"cpu {statistics.median(x[2] for x in r):6.2f}")
         print(f"load average now {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 

@@ -184,3 +184,22 @@ def test_report_of_a_constructed_validation(tmp_path):
     assert b["attrs"]["overall"] == "fail"
     assert "NOT truly safe" in out["dom"] and "Selected site (truth_truth)" in out["dom"]
     assert json.dumps(metrics["verdicts"]["counts"]) == json.dumps(j.counts)
+
+
+def test_figures_are_forked_only_where_a_cpu_is_free(monkeypatch):
+    """figure_workers (issue 16): one worker per CPU, at most one per figure, where a CPU is free;
+    drawn here (1) for a single figure, on one CPU, or when the load average leaves no CPU free."""
+    import os
+
+    import hdtsim.validation.html as H
+
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    monkeypatch.setattr(H, "_load_average", lambda: 1.0)  # this process alone on 2 CPUs
+    assert H.figure_workers(13) == 2 and H.figure_workers(1) == 1
+    monkeypatch.setattr(H, "_load_average", lambda: 1.6)  # another busy process: no CPU free
+    assert H.figure_workers(13) == 1
+    monkeypatch.setattr(H, "_load_average", lambda: None)  # no load average on this platform
+    assert H.figure_workers(13) == 2
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    monkeypatch.setattr(H, "_load_average", lambda: 0.0)
+    assert H.figure_workers(13) == 1

@@ -12,9 +12,9 @@ Verdict marks (`Mark`, `banner`) use the stylesheet's pass / warn / fail / skip 
 
 Figures can be queued (`figure_job`: the function that builds the Figure and its arguments) and
 rendered together (`render_figures`): in forked worker processes when the machine has more than one
-CPU and this process is not itself a worker (a campaign's workers already use the cores), else
-here, one after the other. The PNG bytes are the same either way (the same matplotlib, state and
-code draw them); the page keeps the queued order.
+CPU, one of them is free (load average) and this process is not itself a worker (a campaign's
+workers already use the cores), else here, one after the other. The PNG bytes are the same either
+way (the same matplotlib, state and code draw them); the page keeps the queued order.
 """
 from __future__ import annotations
 
@@ -115,15 +115,27 @@ def _render_forked(i: int) -> bytes:
     return _FORKED_JOBS[i].png()
 
 
+def _load_average() -> float | None:
+    try:
+        return os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return None
+
+
 def figure_workers(n_jobs: int) -> int:
     """How many processes draw `n_jobs` figures: one per CPU available to this process, at most one
-    per job; 1 (draw here) in a worker process of a pool or campaign, or where fork is unavailable."""
+    per job; 1 (draw here) in a worker process of a pool or campaign, where fork is unavailable, or
+    where no CPU is free (the 1-minute load average, which counts this process, above CPUs - 0.5):
+    forked workers then only add their own cost (measured, docs/metrics.md "Speed (issue 16)")."""
     try:
         cpus = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         cpus = os.cpu_count() or 1
     if (n_jobs < 2 or cpus < 2 or "fork" not in multiprocessing.get_all_start_methods()
             or multiprocessing.parent_process() is not None or multiprocessing.current_process().daemon):
+        return 1
+    load = _load_average()
+    if load is not None and load > cpus - 0.5:
         return 1
     return min(cpus, n_jobs)
 
