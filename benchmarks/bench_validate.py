@@ -9,8 +9,8 @@ machine and its load average (a shared machine: compare CPU seconds):
   - validate_run (the grading: metrics only) and each figure of the report drawn on its own, here,
     serially (wall, CPU, PNG size), then their sum;
   - the whole stage (validation.stage.validate_and_report: metrics.json, report.html, figures/*.png)
-    with the figures drawn in forked workers (the default where the machine has 2+ CPUs) and drawn
-    here, one after the other (workers=1), the two modes interleaved: wall and CPU including the
+    with the figures drawn in forked workers (one per CPU; the stage's default where a CPU is free)
+    and drawn here, one after the other (workers=1), the two modes interleaved: wall and CPU including the
     workers' (--stage-only: this alone).
 It uses only the validation package's public functions, so the same file measures an older tree:
 `PYTHONPATH=OTHER_TREE python benchmarks/bench_validate.py RUN` (its "before" figures, docs/metrics.md
@@ -110,16 +110,16 @@ def main() -> None:
                 print(f"  figure {str(job.name):25s} wall {w:6.2f}  cpu {c:6.2f}  {len(r[-1][0]) / 1e3:7.1f} kB")
             print(f"{'  figures, sum (serial)':34s} wall {tot_w:6.2f}  cpu {tot_c:6.2f}  ({len(jobs)} figures)")
 
-        modes = (("stage, figures in forked workers", None), ("stage, figures drawn here", 1))
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        modes = (("stage, figures in forked workers", min(cpus, 13)), ("stage, figures drawn here", 1))
         res: dict[str, list] = {label: [] for label, _ in modes}
         n_w = {}
         for _ in range(args.repeat):  # the two modes interleaved: a drifting load biases neither
             for label, workers in modes:
                 default = H.figure_workers
-                if workers is not None:
-                    H.figure_workers = lambda n, _w=workers: _w
+                H.figure_workers = lambda n, _w=workers: min(_w, n)
                 try:
-                    n_w[label] = H.figure_workers(max(len(jobs), 13))  # hdt1b's report: 13 figures
+                    n_w[label] = workers
                     shutil.rmtree(work / "validation", ignore_errors=True)
                     res[label].append(timed(lambda: validate_and_report(run, sc, manifest=manifest)))
                 finally:
@@ -127,7 +127,8 @@ def main() -> None:
         for label, r in res.items():
             print(f"{label + f' ({n_w[label]})':34s} wall {statistics.median(x[1] for x in r):6.2f}  "
                   f"cpu {statistics.median(x[2] for x in r):6.2f}")
-        print(f"load average now {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+        print(f"load average now {' '.join(f'{x:.2f}' for x in os.getloadavg())}; the stage's own choice now: "
+              f"{H.figure_workers(13)} process(es) for 13 figures")
 
 
 if __name__ == "__main__":
