@@ -186,20 +186,31 @@ def test_report_of_a_constructed_validation(tmp_path):
     assert json.dumps(metrics["verdicts"]["counts"]) == json.dumps(j.counts)
 
 
-def test_figures_are_forked_only_where_a_cpu_is_free(monkeypatch):
-    """figure_workers (issue 16): one worker per CPU, at most one per figure, where a CPU is free;
-    drawn here (1) for a single figure, on one CPU, or when the load average leaves no CPU free."""
+def test_figures_are_forked_only_where_cpus_are_idle(monkeypatch):
+    """figure_workers (issue 16): one worker per idle CPU, at most one per figure and per CPU of this
+    process; drawn here (1) for a single figure, on one CPU, or with fewer than two CPUs idle."""
     import os
 
     import hdtsim.validation.html as H
 
-    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
-    monkeypatch.setattr(H, "_load_average", lambda: 1.0)  # this process alone on 2 CPUs
-    assert H.figure_workers(13) == 2 and H.figure_workers(1) == 1
-    monkeypatch.setattr(H, "_load_average", lambda: 1.6)  # another busy process: no CPU free
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
+    monkeypatch.setattr(H, "_idle_cpus", lambda: 4.0)  # an idle 4-CPU machine
+    assert H.figure_workers(13) == 4 and H.figure_workers(3) == 3 and H.figure_workers(1) == 1
+    monkeypatch.setattr(H, "_idle_cpus", lambda: 2.7)  # others keep one CPU and a bit busy
+    assert H.figure_workers(13) == 3
+    monkeypatch.setattr(H, "_idle_cpus", lambda: 1.2)  # one CPU idle: forking would only compete
     assert H.figure_workers(13) == 1
-    monkeypatch.setattr(H, "_load_average", lambda: None)  # no load average on this platform
-    assert H.figure_workers(13) == 2
+    monkeypatch.setattr(H, "_idle_cpus", lambda: None)  # not measurable here: one per CPU
+    assert H.figure_workers(13) == 4
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
-    monkeypatch.setattr(H, "_load_average", lambda: 0.0)
+    monkeypatch.setattr(H, "_idle_cpus", lambda: 8.0)
     assert H.figure_workers(13) == 1
+
+
+def test_idle_cpus_is_measured():
+    import os
+
+    from hdtsim.validation.html import _idle_cpus
+
+    idle = _idle_cpus(0.2)
+    assert idle is None or 0.0 <= idle <= (os.cpu_count() or 1) + 1e-6

@@ -12,7 +12,7 @@ Verdict marks (`Mark`, `banner`) use the stylesheet's pass / warn / fail / skip 
 
 Figures can be queued (`figure_job`: the function that builds the Figure and its arguments) and
 rendered together (`render_figures`): in forked worker processes when the machine has more than one
-CPU, one of them is free (load average) and this process is not itself a worker (a campaign's
+CPU, at least two are idle and this process is not itself a worker (a campaign's
 workers already use the cores), else here, one after the other. The PNG bytes are the same either
 way (the same matplotlib, state and code draw them); the page keeps the queued order.
 """
@@ -115,18 +115,33 @@ def _render_forked(i: int) -> bytes:
     return _FORKED_JOBS[i].png()
 
 
-def _load_average() -> float | None:
+def _idle_cpus(interval_s: float = 0.05) -> float | None:
+    """CPUs left idle by every process over the next `interval_s` (this one sleeps meanwhile, so its
+    own earlier work does not count, unlike the load average); None where it cannot be measured."""
     try:
-        return os.getloadavg()[0]
-    except (AttributeError, OSError):
+        import time
+
+        import psutil
+
+        def idle_total():
+            t = psutil.cpu_times()
+            idle = t.idle + getattr(t, "iowait", 0.0)
+            return idle, sum(t)
+
+        i0, t0 = idle_total()
+        time.sleep(interval_s)
+        i1, t1 = idle_total()
+        n = psutil.cpu_count() or 1
+        return n * (i1 - i0) / (t1 - t0) if t1 > t0 else None
+    except Exception:  # no psutil or no CPU accounting here: do not guess
         return None
 
 
 def figure_workers(n_jobs: int) -> int:
-    """How many processes draw `n_jobs` figures: one per CPU available to this process, at most one
-    per job; 1 (draw here) in a worker process of a pool or campaign, where fork is unavailable, or
-    where no CPU is free (the 1-minute load average, which counts this process, above CPUs - 0.5):
-    forked workers then only add their own cost (measured, docs/metrics.md "Speed (issue 16)")."""
+    """How many processes draw `n_jobs` figures: one per idle CPU available to this process, at most
+    one per job; 1 (draw here) in a worker process of a pool or campaign, where fork is unavailable,
+    or where fewer than two CPUs are idle (`_idle_cpus`, rounded): forked workers then only add their
+    own cost (measured, docs/metrics.md "Speed (issue 16)")."""
     try:
         cpus = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
@@ -134,10 +149,9 @@ def figure_workers(n_jobs: int) -> int:
     if (n_jobs < 2 or cpus < 2 or "fork" not in multiprocessing.get_all_start_methods()
             or multiprocessing.parent_process() is not None or multiprocessing.current_process().daemon):
         return 1
-    load = _load_average()
-    if load is not None and load > cpus - 0.5:
-        return 1
-    return min(cpus, n_jobs)
+    idle = _idle_cpus()
+    workers = min(cpus, n_jobs) if idle is None else min(cpus, n_jobs, int(idle + 0.5))
+    return workers if workers >= 2 else 1
 
 
 def render_pngs(jobs: Sequence[FigureJob], workers: int | None = None) -> list[bytes]:
