@@ -209,15 +209,33 @@ def chosen_stages(stages: list[str] | None) -> list[Stage]:
 # What each stage reads of the run (patterns relative to it), recorded with their hashes in the manifest.
 # The sensor stages take what they need in memory from the runner; these are the files that hold it.
 # `process` and `validate` read their inputs from disk: their record is of exactly the files in scope.
-def _stage_inputs() -> dict[str, tuple[tuple[str, ...], bool]]:
-    from hdtsim.pipeline.process import INPUTS as PROCESS_INPUTS
-    from hdtsim.validation.stage import INPUTS as VALIDATE_INPUTS
+# Their tables live with their code (pipeline.process.INPUTS, validation.stage.INPUTS) and are imported
+# only for their own stage: a scan or a digicam run imports neither the chain nor matplotlib.
+_MODEL_FILES = ("truth/target.json", "truth/target.ply")
+_MOTION_FILES = ("truth/trajectory.parquet", "truth/alignment.json")
+_SENSOR_STAGE_INPUTS: dict[str, tuple[tuple[str, ...], bool]] = {
+    "target": ((), False), "simulate": (("truth/target.json",), False), "scan": (_MODEL_FILES + _MOTION_FILES, False),
+    "digicam": (_MODEL_FILES + _MOTION_FILES + ("sensors/timing.json",), False)}
 
-    model = ("truth/target.json", "truth/target.ply")
-    motion = ("truth/trajectory.parquet", "truth/alignment.json")
-    return {"target": ((), False), "simulate": (("truth/target.json",), False), "scan": (model + motion, False),
-            "digicam": (model + motion + ("sensors/timing.json",), False),
-            "process": (PROCESS_INPUTS, True), "validate": (VALIDATE_INPUTS, True)}
+
+def _stage_inputs_of(stage: str) -> tuple[tuple[str, ...], bool]:
+    """(patterns, exact) of one stage's inputs."""
+    if stage in _SENSOR_STAGE_INPUTS:
+        return _SENSOR_STAGE_INPUTS[stage]
+    if stage == "process":
+        from hdtsim.pipeline.process import INPUTS as PROCESS_INPUTS
+
+        return PROCESS_INPUTS, True
+    if stage == "validate":
+        from hdtsim.validation.stage import INPUTS as VALIDATE_INPUTS
+
+        return VALIDATE_INPUTS, True
+    raise KeyError(stage)
+
+
+def _stage_inputs() -> dict[str, tuple[tuple[str, ...], bool]]:
+    """Every stage's (patterns, exact) (imports the chain and the validation stage)."""
+    return {name: _stage_inputs_of(name) for name in stage_names()}
 
 
 # manifest `extra` keys each stage writes (dropped with a stale stage)
@@ -228,7 +246,7 @@ STAGE_EXTRA = {"target": ("target_key", "target_cached"), "simulate": ("sled_fac
 def stage_record(run: RunDir, stage: str) -> dict[str, Any]:
     """{inputs: {path: sha256}} of a stage (and its `scope` where its patterns are exact): its inputs as
     they are now, hashed before it runs."""
-    patterns, exact = _stage_inputs()[stage]
+    patterns, exact = _stage_inputs_of(stage)
     rec: dict[str, Any] = {"inputs": run.hashes_matching(patterns) if patterns else {}}
     if exact:
         rec["scope"] = list(patterns)

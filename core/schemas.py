@@ -50,6 +50,30 @@ class SchemaError(ValueError):
     pass
 
 
+def _np_array(values) -> pa.Array:
+    """pa.array(values) for a 1-D numeric or bool numpy array (or a list of str), built from its
+    buffers: the same Arrow array (no nulls; NaN stays a value, as pa.array leaves it), without
+    pa.array's probe for pandas objects, which imports pandas (0.3-0.7 s of a process's start-up on
+    the 2-core machine). Anything else goes to pa.array."""
+    if isinstance(values, (list, tuple)) and all(isinstance(v, str) for v in values):
+        enc = [v.encode("utf-8") for v in values]
+        offsets = np.zeros(len(enc) + 1, np.int64)
+        np.cumsum([len(b) for b in enc], out=offsets[1:])
+        if offsets[-1] < 2**31:
+            return pa.Array.from_buffers(pa.string(), len(enc), [None, pa.py_buffer(offsets.astype(np.int32)),
+                                                                  pa.py_buffer(b"".join(enc))])
+        return pa.array(values, type=pa.string())
+    v = np.asarray(values)
+    if v.ndim != 1 or not v.dtype.isnative:
+        return pa.array(v)
+    v = np.ascontiguousarray(v)
+    if v.dtype == np.bool_:
+        return pa.Array.from_buffers(pa.bool_(), len(v), [None, pa.py_buffer(np.packbits(v, bitorder="little"))])
+    if v.dtype.kind in "iuf":
+        return pa.Array.from_buffers(pa.from_numpy_dtype(v.dtype), len(v), [None, pa.py_buffer(v)])
+    return pa.array(v)
+
+
 def _to_arrow(schema: TableSchema, data: Mapping[str, np.ndarray]) -> pa.Table:
     missing = [n for n in schema.names if n not in data]
     extra = [n for n in data if n not in schema.names]
@@ -61,15 +85,15 @@ def _to_arrow(schema: TableSchema, data: Mapping[str, np.ndarray]) -> pa.Table:
         if col.dtype.startswith("list<"):  # ragged: (offsets (n + 1), flat values)
             offsets, flat = values
             inner = col.dtype[5:-1]
-            arr = pa.ListArray.from_arrays(pa.array(np.asarray(offsets, np.int32)),
-                                           pa.array(np.asarray(flat).astype(inner, copy=False)))
+            arr = pa.ListArray.from_arrays(_np_array(np.asarray(offsets, np.int32)),
+                                           _np_array(np.asarray(flat).astype(inner, copy=False)))
         elif col.dtype == "str":
-            arr = pa.array([str(v) for v in values], type=pa.string())
+            arr = _np_array([str(v) for v in values])
         else:
             np_values = np.asarray(values)
             if col.dtype.startswith("float") and not np.issubdtype(np_values.dtype, np.number) and np_values.size:
                 raise SchemaError(f"table {schema.name!r}: column {col.name!r} must be numeric")
-            arr = pa.array(np_values.astype(col.dtype, copy=False))
+            arr = _np_array(np_values.astype(col.dtype, copy=False))
         lengths.add(len(arr))
         arrays.append(arr)
     if len(lengths) > 1:

@@ -111,7 +111,9 @@ def simulate_digicam(run: RunDir, dcfg, target_truth, model: SceneModel, poses: 
     t0 = time.perf_counter()
     cam = camera or CameraModel.from_config(dcfg.camera)
     lights = lights or light_table(target_truth)
-    bundle = build_scene(model, hemisphere_mode="analytic", lights_emit=False, albedo_scale=0.0)
+    # the digicam casts preliminary intersections only (the first shape a ray meets): the surfaces'
+    # BSDFs play no part, so it shares the LIDAR's scene (render.scene caches it per process)
+    bundle = build_scene(model, hemisphere_mode="analytic")
     renderer = DigicamRenderer(bundle, cam, lights, dcfg.sampling, dcfg.psf)
     secs["setup"] = time.perf_counter() - t0
 

@@ -44,6 +44,10 @@ def _mi_mesh(mi, name: str, vertices: np.ndarray, faces: np.ndarray):
     return m
 
 
+_SCENE_CACHE: dict[tuple, SceneBundle] = {}
+_SCENE_CACHE_SIZE = 2
+
+
 def build_scene(model: SceneModel, *,
                 hemisphere_mode: Literal["analytic", "mesh"] = "analytic",
                 lights_emit: bool = False, light_radiance_scale: float = 1.0,
@@ -54,7 +58,34 @@ def build_scene(model: SceneModel, *,
     `lights_emit` makes the light fixtures area emitters (for the camera) with the model's radiance
     (times `light_radiance_scale`); `albedo_scale` dims the visible-band albedo of every surface, the
     ground included (0: a night scene that reflects nothing); `extra_objects` are added as they are
-    (sensors, emitters)."""
+    (sensors, emitters).
+
+    Built once per process: a model that carries its target build's content key (`model.key`, made
+    by targets.build) is cached with every argument that shapes the scene (the last
+    _SCENE_CACHE_SIZE of them), so the LIDAR, the digicam and the cases of a campaign worker that
+    share a target share one Mitsuba scene (read-only to all of them). A model without a key, or
+    `extra_objects` (not hashable by content), is built each call."""
+    key = None
+    if model.key and not extra_objects:
+        origin_key = None if origin_mrf_m is None else tuple(np.asarray(origin_mrf_m, float).tolist())
+        key = (model.key, len(model.parts), model.ground is not None, tuple(np.asarray(model.origin_mrf_m, float).tolist()),
+               hemisphere_mode, bool(lights_emit), float(light_radiance_scale), bool(ground), float(albedo_scale),
+               origin_key)
+        hit = _SCENE_CACHE.get(key)
+        if hit is not None:
+            return hit
+    bundle = _build_scene(model, hemisphere_mode=hemisphere_mode, lights_emit=lights_emit,
+                          light_radiance_scale=light_radiance_scale, ground=ground, albedo_scale=albedo_scale,
+                          origin_mrf_m=origin_mrf_m, extra_objects=extra_objects)
+    if key is not None:
+        while len(_SCENE_CACHE) >= _SCENE_CACHE_SIZE:
+            _SCENE_CACHE.pop(next(iter(_SCENE_CACHE)))
+        _SCENE_CACHE[key] = bundle
+    return bundle
+
+
+def _build_scene(model: SceneModel, *, hemisphere_mode, lights_emit, light_radiance_scale, ground, albedo_scale,
+                 origin_mrf_m, extra_objects) -> SceneBundle:
     mi = mitsuba()
     origin = np.asarray(origin_mrf_m if origin_mrf_m is not None else model.origin_mrf_m, float)
     mesh = model.mesh

@@ -130,21 +130,32 @@ def sensor_pose(traj, alignment: BenchAlignment, name: str, t) -> Pose:
     return traj.pose(t) @ T_bench_s
 
 
-def sensor_kinematics(traj, T_bench_s: Pose, t) -> dict[str, np.ndarray | Rotation]:
+def bench_kinematics(traj, t) -> dict[str, np.ndarray | Rotation]:
+    """The bench's own kinematics at times t, what `sensor_kinematics` needs of the trajectory:
+    R_mrf_bench ("rotation"), w and dw/dt in B, position, velocity, acceleration (MRF) of its origin.
+    Evaluated once for the sensors sampled at the same times (the six accelerometers)."""
+    t = np.atleast_1d(np.asarray(t, float))
+    return {"t": t, "rotation": traj.rotation(t), "angular_velocity_rad_s": traj.angular_velocity_rad_s(t),
+            "angular_acceleration_rad_s2": traj.angular_acceleration_rad_s2(t), "position_m": traj.position_m(t),
+            "velocity_m_s": traj.velocity_m_s(t), "acceleration_m_s2": traj.acceleration_m_s2(t)}
+
+
+def sensor_kinematics(traj, T_bench_s: Pose, t, bench: dict | None = None) -> dict[str, np.ndarray | Rotation]:
     """Position, velocity, acceleration (MRF) of a sensor's origin, its attitude R_mrf_s, and its
     angular velocity and acceleration relative to the MRF in the sensor frame, at times t.
+    `bench`: bench_kinematics(traj, t) when already evaluated at these times (the same values).
 
     With r = t_bench_s, w and a = dw/dt in B:  v_s = v + R (w x r),
     a_s = a + R (a x r + w x (w x r))."""
-    t = np.atleast_1d(np.asarray(t, float))
-    R = traj.rotation(t)
-    w = traj.angular_velocity_rad_s(t)
-    al = traj.angular_acceleration_rad_s2(t)
+    b = bench_kinematics(traj, t) if bench is None else bench
+    R = b["rotation"]
+    w = b["angular_velocity_rad_s"]
+    al = b["angular_acceleration_rad_s2"]
     r = np.tile(np.asarray(T_bench_s.translation_m, float), (len(w), 1))
     wxr = np.cross(w, r)
-    pos = traj.position_m(t) + R.apply(r)
-    vel = traj.velocity_m_s(t) + R.apply(wxr)
-    acc = traj.acceleration_m_s2(t) + R.apply(np.cross(al, r) + np.cross(w, wxr))
+    pos = b["position_m"] + R.apply(r)
+    vel = b["velocity_m_s"] + R.apply(wxr)
+    acc = b["acceleration_m_s2"] + R.apply(np.cross(al, r) + np.cross(w, wxr))
     Rs_inv = T_bench_s.rotation.inv()
     return {
         "position_m": pos, "velocity_m_s": vel, "acceleration_m_s2": acc,

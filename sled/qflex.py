@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hdtsim.sled.alignment import BenchAlignment, sensor_kinematics
+from hdtsim.sled.alignment import BenchAlignment, bench_kinematics, sensor_kinematics
 from hdtsim.sled.earth import Site
 
 MICRO_G = 9.80665e-6
@@ -15,8 +15,9 @@ def exact_specific_force(traj, alignment: BenchAlignment, site: Site, t) -> np.n
     """(N, n_accel) specific force along every accelerometer's sensitive axis."""
     out = np.empty((len(t), len(alignment.accel_ids)))
     w_ie = site.omega_ie_mrf
+    bench = bench_kinematics(traj, t)  # the trajectory evaluated once for the six sensors
     for j, T in enumerate(alignment.T_bench_accel):  # six sensors, each vectorised over time
-        kin = sensor_kinematics(traj, T, t)
+        kin = sensor_kinematics(traj, T, t, bench)
         f = kin["acceleration_m_s2"] + 2.0 * np.cross(w_ie, kin["velocity_m_s"]) - site.gravity_mrf(kin["position_m"])
         axis = kin["rotation"].apply(np.tile([0.0, 0.0, 1.0], (len(t), 1)))
         out[:, j] = np.einsum("ij,ij->i", f, axis)
