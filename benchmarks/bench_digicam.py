@@ -18,6 +18,15 @@ Integrator check, three parts (a still camera 450 m from the wall, distortion-fr
      with no PSF, flux centroids of the radiance images per light window (the residual is the
      reference's own sampling noise; it shrinks as --spp grows).
 The whole hdt1b sequence: `time hdtsim digicam hdt1b --out RUN` (its manifest holds the timings).
+
+    HDTSIM_CACHE=/tmp/hc .venv/bin/python benchmarks/bench_digicam.py --parts [--repeat 2]
+
+The parts of the hdt1b digicam stage as a run does it (target cached, the sled simulated, in one
+process, the stage repeated: the first repeat pays the imports and the scene, the later ones are a
+campaign worker's steady state): the stage's wall and CPU (the process's, all threads) and, per part,
+wall and the calling thread's CPU (Dr.Jit's worker threads run the casts: their CPU is in the stage's
+total, not in `cast`'s), with the call counts. `finish` runs on the second thread (exposure, noise,
+PNG of each frame); the main thread waits for it only when it falls two batches behind.
 """
 from __future__ import annotations
 
@@ -53,12 +62,70 @@ def flux_centroids(img: np.ndarray, uv: np.ndarray, half: np.ndarray) -> np.ndar
     return out
 
 
+def parts(repeat: int) -> None:
+    """The digicam stage of hdt1b, its parts timed (see the module's docstring)."""
+    import shutil
+    import threading
+    from collections import defaultdict
+
+    from hdtsim.campaign import runner
+    from hdtsim.campaign.scenario import load_scenario
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.render import digicam as dg
+    from hdtsim.render import digicam_hits as dh
+    from hdtsim.render import digicam_simulate as ds
+
+    wall, cpu, calls = defaultdict(float), defaultdict(float), defaultdict(int)
+    lock = threading.Lock()
+
+    def timed(owner, name, label):
+        fn = getattr(owner, name)
+
+        def wrapper(*a, **k):
+            t0, c0 = time.perf_counter(), time.thread_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                with lock:
+                    wall[label] += time.perf_counter() - t0
+                    cpu[label] += time.thread_time() - c0
+                    calls[label] += 1
+        setattr(owner, name, wrapper)
+
+    R = dg.DigicamRenderer
+    for owner, name, label in ((ds, "build_scene", "scene (shared with the scan)"), (R, "__init__", "renderer set-up (ray grid)"),
+                               (R, "plan", "plan"), (R, "_cast_windows", "cast (Mitsuba)"), (dh.HitAccumulator, "add", "hits to bins"),
+                               (R, "_splat", "PSF-core splat"), (R, "light_truths", "light truth (one cast a batch)"),
+                               (ds, "_finish_and_write", "finish (2nd thread)"), (ds, "render_calibration_images", "calibration views")):
+        timed(owner, name, label)
+    sc = load_scenario("hdt1b")
+    for rep in range(repeat):
+        out = Path(tempfile.mkdtemp()) / "run"
+        run = RunDir(out).create()
+        ctx = runner.RunContext(sc, run)
+        runner._stage_target(ctx)
+        runner._stage_simulate(ctx)
+        wall.clear(), cpu.clear(), calls.clear()
+        w0, c0 = time.perf_counter(), _cpu()
+        extra = runner._stage_digicam(ctx)
+        w, c = time.perf_counter() - w0, _cpu() - c0
+        print(f"repeat {rep + 1}: digicam stage {w:.2f} s wall, {c:.2f} s CPU ({extra['digicam']['n_frames']} frames), "
+              f"load {os.getloadavg()[0]:.2f}")
+        for k in wall:
+            print(f"  {k:32s} {wall[k]:7.3f} s wall {cpu[k]:7.3f} s thread CPU  x{calls[k]}")
+        shutil.rmtree(out.parent, ignore_errors=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--spp", type=int, default=256, help="spp of the mi.render reference")
+    ap.add_argument("--parts", action="store_true", help="time the parts of the hdt1b digicam stage (--repeat times)")
     args = ap.parse_args()
+    if args.parts:
+        parts(args.repeat)
+        return
 
     from hdtsim.core.rundir import RunDir
     from hdtsim.render import exposure as ex

@@ -152,13 +152,17 @@ def render_board_radiance(cam: CameraModel, cal_cfg, view: BoardView, samples_ax
     grid = grid if grid is not None else RayGrid(cam)
     n = int(samples_axis)
     S = n * n
-    N = W * H * S
     R_bc = view.R_cam_board.inv().as_matrix()
     o_board = -R_bc @ np.asarray(view.t_cam_board_m, float)
+    # only the pixels that can see the board are cast (about half of a view): the others' rays all
+    # miss it and their mean radiance is exactly 0, as a cast would give
+    kept = np.flatnonzero(board_pixels(grid, R_bc, o_board, cal_cfg, W, H))
+    N = len(kept) * S
     Fl = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))  # noqa: E731
     idx = dr.arange(mi.UInt32, N)
-    pix = idx // S
-    sub = idx - pix * S
+    kp = idx // S
+    sub = idx - kp * S
+    pix = dr.gather(mi.UInt32, mi.UInt32(kept.astype(np.uint32)), kp)
     sv = sub // n
     su = sub - sv * n
     du = (mi.Float(su) + 0.5) / n - 0.5
@@ -169,7 +173,7 @@ def render_board_radiance(cam: CameraModel, cal_cfg, view: BoardView, samples_ax
     r = [dr.opaque(mi.Float, float(R_bc[a, c])) for a in range(3) for c in range(3)]
     d = dr.normalize(mi.Vector3f(r[0] * x + r[1] * y + r[2], r[3] * x + r[4] * y + r[5], r[6] * x + r[7] * y + r[8]))
     o = mi.Point3f(*[dr.opaque(mi.Float, float(c)) for c in o_board])
-    pi = scene.ray_intersect_preliminary(mi.Ray3f(o, d))
+    pi = scene.ray_intersect_preliminary(mi.Ray3f(o, d), coherent=True)  # a pixel grid: coherent rays
     valid = mi.Bool(pi.is_valid())
     t = dr.select(valid, pi.t, 0.0)
     s = cal_cfg.square_m
@@ -178,12 +182,32 @@ def render_board_radiance(cam: CameraModel, cal_cfg, view: BoardView, samples_ax
     inside = (ix >= 0) & (ix < cal_cfg.squares_x) & (iy >= 0) & (iy < cal_cfg.squares_y)
     black = inside & (((ix + iy) & 1) == 0)
     L = dr.select(valid, dr.select(black, cal_cfg.black_radiance_w_per_m2_sr, cal_cfg.white_radiance_w_per_m2_sr), 0.0)
-    L = np.asarray(L)
+    L = np.asarray(L) if N else np.zeros(0, np.float32)
     if S < 8:  # numpy sums fewer than 8 terms in order (pairwise from 8 on)
-        Lp = _pixel_means(np.ascontiguousarray(L, np.float32), S)
+        Lk = _pixel_means(np.ascontiguousarray(L, np.float32), S)
     else:
-        Lp = np.asarray(L, dtype=np.float64).reshape(H * W, S).mean(axis=1)
+        Lk = np.asarray(L, dtype=np.float64).reshape(len(kept), S).mean(axis=1)
+    Lp = np.zeros(H * W)
+    Lp[kept] = Lk
     return Lp.reshape(H, W).astype(np.float32)
+
+
+def board_pixels(grid: RayGrid, R_bc: np.ndarray, o_board: np.ndarray, cal_cfg, W: int, H: int) -> np.ndarray:
+    """(H, W) bool: the pixels whose sub-pixel rays may meet the board's rectangle. The centre ray of
+    every pixel (float64) is intersected with the board plane; a pixel is kept where that point lies
+    within the rectangle grown by 1 %, and the mask is then grown by 2 pixels (a sub-pixel ray is
+    within 0.71 px of its pixel's centre), so no pixel any of whose rays meets the board is dropped."""
+    x, y = grid.xy0[:, 0], grid.xy0[:, 1]
+    dx, dy, dz = (R_bc[i, 0] * x + R_bc[i, 1] * y + R_bc[i, 2] for i in range(3))  # centre rays, board frame
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -o_board[2] / dz
+    px = o_board[0] + t * dx
+    py = o_board[1] + t * dy
+    hw = 0.5 * cal_cfg.square_m * (cal_cfg.squares_x + 1) * 1.01
+    hh = 0.5 * cal_cfg.square_m * (cal_cfg.squares_y + 1) * 1.01
+    hit = (t > 0) & (np.abs(px) <= hw) & (np.abs(py) <= hh)
+    mask = hit.reshape(H, W).astype(np.uint8)
+    return cv2.dilate(mask, np.ones((5, 5), np.uint8)).astype(bool)
 
 
 def render_calibration_images(cam: CameraModel, dcfg, seed_rng_views: np.random.Generator,

@@ -333,7 +333,9 @@ class DigicamRenderer:
         if int((p["nu"][sel] * p["nv"][sel]).sum()) == 0:
             return np.zeros(0, np.int64)
         ray, want = self.window_rays(p, sel)
-        pint = self.caster.scene.ray_intersect_preliminary(ray)
+        # coherent: the lattice rays of a window are neighbours (Embree's coherent traversal; the
+        # same first hits, 10-20 % less time on the 2-core machine, docs/digicam.md)
+        pint = self.caster.scene.ray_intersect_preliminary(ray, coherent=True)
         hit = mi.Bool(pint.is_valid()) & (mi.Int32(pint.shape_index) == want)
         idx = np.asarray(dr.compress(hit), dtype=np.int64)
         if len(idx) > 1 and not (np.diff(idx) > 0).all():  # the summation order must not depend on threads

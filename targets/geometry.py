@@ -127,8 +127,33 @@ def sample_golombek_rapp_radii(k: float, r_min_m: float, r_max_m: float, n: int,
     return 0.5 * np.interp(rng.uniform(0.0, 1.0, n), cdf, grid)
 
 
+_LAYOUTS: dict[str, HemisphereLayout] = {}
+_LAYOUTS_SIZE = 4
+
+
 def resolve_hemispheres(cfg: TargetConfig, rng: np.random.Generator | None = None) -> HemisphereLayout:
-    """Explicit hemispheres plus `generator.count` seeded ones (rng defaults to the layout seed)."""
+    """Explicit hemispheres plus `generator.count` seeded ones (rng defaults to the layout seed).
+
+    A seeded layout (generator.count > 0, the layout seed's own stream) is drawn once per process
+    per target section (keyed by its content; the scenario's check, the CAD, the as-built draw and the
+    as-surveyed model all resolve it): the cached layout's arrays are read-only."""
+    key = None
+    if rng is None and cfg.generator.count:
+        key = cfg.model_dump_json()
+        hit = _LAYOUTS.get(key)
+        if hit is not None:
+            return hit
+    layout = _resolve_hemispheres(cfg, rng)
+    if key is not None:
+        for a in (layout.center_board_m, layout.radius_m, layout.generated):
+            a.flags.writeable = False
+        while len(_LAYOUTS) >= _LAYOUTS_SIZE:
+            _LAYOUTS.pop(next(iter(_LAYOUTS)))
+        _LAYOUTS[key] = layout
+    return layout
+
+
+def _resolve_hemispheres(cfg: TargetConfig, rng: np.random.Generator | None) -> HemisphereLayout:
     ids = [h.id or f"h{i:03d}" for i, h in enumerate(cfg.hemispheres)]
     boards = [h.board for h in cfg.hemispheres]
     centers = [h.center_m for h in cfg.hemispheres]
