@@ -139,11 +139,12 @@ def _board_scene(cal_cfg):
 
 
 def render_board_radiance(cam: CameraModel, cal_cfg, view: BoardView, samples_axis: int, scene=None,
-                          grid: RayGrid | None = None) -> np.ndarray:
+                          grid: RayGrid | None = None, cull: bool = True) -> np.ndarray:
     """Mean radiance per pixel (H x W float32) of the board seen from the camera at the origin.
     The scene holds the board at the origin (board frame); the rays are moved into it. One Dr.Jit
     wavefront: the n x n sub-pixel rays of every pixel are generated, cast and shaded (the checker at
-    the exact hit point) in the kernel; only the radiance comes back."""
+    the exact hit point) in the kernel; only the radiance comes back. `cull`: cast only the pixels
+    that can see the board (`board_pixels`; the others are 0, as their rays would give), else all."""
     mi = mitsuba()
     import drjit as dr
 
@@ -156,7 +157,7 @@ def render_board_radiance(cam: CameraModel, cal_cfg, view: BoardView, samples_ax
     o_board = -R_bc @ np.asarray(view.t_cam_board_m, float)
     # only the pixels that can see the board are cast (about half of a view): the others' rays all
     # miss it and their mean radiance is exactly 0, as a cast would give
-    kept = np.flatnonzero(board_pixels(grid, R_bc, o_board, cal_cfg, W, H))
+    kept = np.flatnonzero(board_pixels(grid, R_bc, o_board, cal_cfg, W, H)) if cull else np.arange(W * H)
     N = len(kept) * S
     Fl = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))  # noqa: E731
     idx = dr.arange(mi.UInt32, N)
