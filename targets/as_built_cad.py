@@ -1,7 +1,7 @@
 """CadQuery solids of the as-built boards and hemispheres (targets/as_built.py's article).
 
-The design's parts come from targets/cad.py (`build_parts`); the board and hemisphere parts are then
-replaced, keeping their ids, names, kinds and materials, by the as-built shapes:
+The design's parts come from targets/cad.py (`build_parts`); the board and hemisphere parts are built
+as built in their place (the design's are not built), keeping their ids, names, kinds and materials:
   board       a flat box in its as-built frame, or, when bowed, the cylindrical shell between the
               front face (radius R_c, the bow of targets/as_built.py) and the concentric back face
               (R_c -/+ t), extruded over the board's height from its profile (analytic cylinder
@@ -10,7 +10,6 @@ replaced, keeping their ids, names, kinds and materials, by the as-built shapes:
 """
 from __future__ import annotations
 
-import dataclasses
 
 import cadquery as cq
 import numpy as np
@@ -45,25 +44,26 @@ def board_solid(b: AsBuiltBoard) -> cq.Shape:
 
 
 def as_built_parts(cfg: TargetConfig, article: AsBuiltArticle) -> list:
-    """Every part of the design (targets/cad.py), boards and hemispheres as built."""
+    """Every part of the design (targets/cad.py), boards and hemispheres as built (the design's
+    boards and hemispheres are not built: their as-built shapes go in their place)."""
     from hdtsim.targets.cad import build_parts
 
-    parts = build_parts(cfg)
     R_w = wall_rotation_matrix(cfg.wall.yaw_deg)
     t_w = np.asarray(cfg.wall.origin_mrf_m, float)
-    boards = {f"board_{b.id}": b for b in article.boards}
-    hemis = {f"hemisphere_{h}": i for i, h in enumerate(article.layout.ids)}
-    out = []
-    for p in parts:
-        if p.kind == "board" and p.name in boards:
-            b = boards[p.name]
-            shape = _place(board_solid(b), R_w @ b.frame.R_wall_board, R_w @ b.frame.origin_wall_m + t_w)
-            p = dataclasses.replace(p, shape=shape)
-        elif p.kind == "hemisphere" and p.name in hemis:
-            i = hemis[p.name]
+    shapes = {}
+
+    def board(b: AsBuiltBoard):
+        return lambda: _place(board_solid(b), R_w @ b.frame.R_wall_board, R_w @ b.frame.origin_wall_m + t_w)
+
+    def hemisphere(i: int):
+        def make():
             c = R_w @ article.hemi_center_wall_m[i] + t_w
             n = R_w @ article.hemi_normal_wall[i]
-            shape = cq.Solid.makeSphere(float(article.hemi_radius_m[i]), cq.Vector(*c), cq.Vector(*n), 0, 90, 360)
-            p = dataclasses.replace(p, shape=shape)
-        out.append(p)
-    return out
+            return cq.Solid.makeSphere(float(article.hemi_radius_m[i]), cq.Vector(*c), cq.Vector(*n), 0, 90, 360)
+        return make
+
+    for b in article.boards:
+        shapes[f"board_{b.id}"] = board(b)
+    for i, h in enumerate(article.layout.ids):
+        shapes[f"hemisphere_{h}"] = hemisphere(i)
+    return build_parts(cfg, shapes)

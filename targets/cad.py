@@ -6,6 +6,7 @@ so every rendered face and every LIDAR hit knows what it hit.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable, Mapping
 
 import cadquery as cq
 import numpy as np
@@ -37,7 +38,11 @@ def _place(shape: cq.Shape, R: np.ndarray, t: np.ndarray) -> cq.Shape:
     return cq.Shape.cast(BRepBuilderAPI_Transform(shape.wrapped, _trsf(R, t), True).Shape())
 
 
-def build_parts(cfg: TargetConfig) -> list[Part]:
+def build_parts(cfg: TargetConfig, shapes: Mapping[str, Callable[[], cq.Shape]] | None = None) -> list[Part]:
+    """Every part of the design, in id order. `shapes`: builders of the boards' and hemispheres'
+    shapes by part name (targets.as_built_cad's as-built ones), used instead of the design's (which
+    are then not built at all)."""
+    shapes = shapes or {}
     wall = cfg.wall
     R_w = wall_rotation_matrix(wall.yaw_deg)
     t_w = np.asarray(wall.origin_mrf_m, float)
@@ -57,16 +62,23 @@ def build_parts(cfg: TargetConfig) -> list[Part]:
 
     # boards: the board frame has its origin at the front face's lower-left corner
     for b in cfg.boards:
+        name = f"board_{b.id}"
+        if name in shapes:
+            add(name, "board", b.material, shapes[name]())
+            continue
         fr = board_frame(b)
         box = cq.Solid.makeBox(b.width_m, b.height_m, b.thickness_m, cq.Vector(0, 0, -b.thickness_m))
         R = R_w @ fr.R_wall_board
         t = R_w @ fr.origin_wall_m + t_w
-        add(f"board_{b.id}", "board", b.material, _place(box, R, t))
+        add(name, "board", b.material, _place(box, R, t))
 
     # hemispheres: flat side on the board face, dome along the board normal
     layout = resolve_hemispheres(cfg)
     c_wall, n_wall = hemisphere_centers_wall(cfg, layout)
     for hid, c, n, r, mat in zip(layout.ids, c_wall, n_wall, layout.radius_m, layout.materials):
+        if f"hemisphere_{hid}" in shapes:
+            add(f"hemisphere_{hid}", "hemisphere", mat, shapes[f"hemisphere_{hid}"]())
+            continue
         c_m = R_w @ c + t_w
         n_m = R_w @ n
         sph = cq.Solid.makeSphere(float(r), cq.Vector(*c_m), cq.Vector(*n_m), 0, 90, 360)
