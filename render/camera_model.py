@@ -12,6 +12,7 @@ distortion, its Jacobian and its inverse are hdtsim.core.lens's. Pure numpy, flo
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -124,6 +125,10 @@ class CameraModel:
         return max(self.fx, self.fy) * np.tan(half_angle) * (1 + off ** 2) * stretch + abs(self.skew) * np.tan(half_angle)
 
 
+_GRIDS: dict[tuple, "RayGrid"] = {}
+_GRIDS_SIZE = 2
+
+
 class RayGrid:
     """Undistorted normalized coordinates of every pixel centre and their Jacobian d(x', y')/d(u, v),
     so sub-pixel sample rays are a cheap local linearisation of the exact inverse (its second-order
@@ -143,6 +148,22 @@ class RayGrid:
         self.xy0 = np.stack([x, y], axis=1)
         # columns: dx'/du, dy'/du, dx'/dv, dy'/dv
         self.J = np.stack([m22 / det, -m21 / det, -m12 / det, m11 / det], axis=1)
+
+    @classmethod
+    def of(cls, cam: CameraModel) -> "RayGrid":
+        """The ray grid of `cam`, computed once per process per camera (the last _GRIDS_SIZE cameras,
+        keyed by the camera's values; read-only arrays): a campaign worker's cases share it."""
+        key = tuple(np.asarray(v, float).tobytes() if isinstance(v, (np.ndarray, list, tuple)) else v
+                    for v in dataclasses.astuple(cam))
+        grid = _GRIDS.get(key)
+        if grid is None:
+            grid = cls(cam)
+            grid.xy0.flags.writeable = False
+            grid.J.flags.writeable = False
+            while len(_GRIDS) >= _GRIDS_SIZE:
+                _GRIDS.pop(next(iter(_GRIDS)))
+            _GRIDS[key] = grid
+        return grid
 
     def directions(self, pix: np.ndarray, offs: np.ndarray) -> np.ndarray:
         """Camera-frame (unnormalised, z = 1) directions (P*S, 3) of the sub-pixel samples `offs`

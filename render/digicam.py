@@ -119,7 +119,7 @@ class DigicamRenderer:
         self.radiance_of_shape = np.zeros(n_shapes + 1)  # last slot: a miss (index -1)
         ok = self.light_of_shape >= 0
         self.radiance_of_shape[:n_shapes][ok] = lights.radiance_w_per_m2_sr[self.light_of_shape[ok]]
-        self.rays = RayGrid(cam)  # per-pixel undistorted rays and their Jacobian
+        self.rays = RayGrid.of(cam)  # per-pixel undistorted rays and their Jacobian (once per camera)
         self._pix_scratch = np.zeros(0, np.int64)  # HitAccumulator's pixel slots, kept between batches
         mi = self.caster.mi
         f32 = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))  # noqa: E731
