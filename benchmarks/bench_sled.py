@@ -29,15 +29,17 @@ def main(repeats: int = 3) -> None:
     from hdtsim.sled.simulate import simulate_sled, write_sled_run
     from hdtsim.targets.truth import build_truth
 
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}")
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}, "
+          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     for name in ("hdt1b", "small"):
         tc, sc, ic, seed = _sections(name)
         truth = build_truth(tc)
-        totals, parts = [], []
+        totals, cpus, parts = [], [], []
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             res = simulate_sled(sc, ic, truth, seed)
             totals.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
             parts.append(res.seconds)
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
@@ -46,7 +48,8 @@ def main(repeats: int = 3) -> None:
             size = sum(p.stat().st_size for p in Path(tmp).rglob("*") if p.is_file())
         med = {k: statistics.median(p[k] for p in parts) for k in parts[0]}
         dur = res.trajectory.t_end_s - res.trajectory.t_start_s
-        print(f"{name}: {dur:.2f} s run; simulate {statistics.median(totals):.3f} s median of {repeats} "
+        print(f"{name}: {dur:.2f} s run; simulate {statistics.median(totals):.3f} s wall, "
+              f"{statistics.median(cpus):.3f} s CPU median of {repeats} (the first also pays numba's set-up) "
               f"(trajectory {med['trajectory']:.3f}, imu {med['imu']:.3f}, ldm {med['ldm']:.3f}, "
               f"qflex {med['qflex']:.3f}); write {t_write:.3f} s, {size / 1e6:.1f} MB")
         print(f"  records: {len(res.imu['t_s'])} IMU, {len(res.ldm['t_s'])} LDM, {len(res.qflex['t_s'])} x "
