@@ -25,7 +25,7 @@ The parts of the hdt1b digicam stage as a run does it (target cached, the sled s
 process, the stage repeated: the first repeat pays the imports and the scene, the later ones are a
 campaign worker's steady state): the stage's wall and CPU (the process's, all threads) and, per part,
 wall and the calling thread's CPU (Dr.Jit's worker threads run the casts: their CPU is in the stage's
-total, not in `cast`'s), with the call counts. `finish` runs on the second thread (exposure, noise,
+total, not in `cast`'s), with the call counts. `finish` runs on the finishing threads (render.digicam_simulate.FINISH_THREADS: exposure, noise,
 PNG of each frame); the main thread waits for it only when it falls two batches behind.
 """
 from __future__ import annotations
@@ -96,7 +96,7 @@ def parts(repeat: int) -> None:
     for owner, name, label in ((ds, "build_scene", "scene (shared with the scan)"), (R, "__init__", "renderer set-up (ray grid)"),
                                (R, "plan", "plan"), (R, "_cast_windows", "cast (Mitsuba)"), (dh.HitAccumulator, "add", "hits to bins"),
                                (R, "_splat", "PSF-core splat"), (R, "light_truths", "light truth (one cast a batch)"),
-                               (ds, "_finish_and_write", "finish (2nd thread)"), (ds, "render_calibration_images", "calibration views")):
+                               (ds, "_finish_and_write", "finish (finishing threads)"), (ds, "render_calibration_images", "calibration views")):
         timed(owner, name, label)
     sc = load_scenario("hdt1b")
     for rep in range(repeat):

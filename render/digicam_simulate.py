@@ -23,6 +23,11 @@ from hdtsim.render.camera_model import CameraModel
 from hdtsim.render.digicam import DigicamRenderer, LightTable, light_table
 from hdtsim.render.scene import build_scene
 
+# threads that finish frames (exposure, noise, PNG) while the main thread plans and casts: the finishing
+# (~7.5 ms of CPU a frame) was the stage's critical path with one (hdt1b at load ~3: 4.4 -> 3.9 s wall
+# with two, docs/digicam.md); each frame has its own noise stream and file, so the bytes do not depend
+# on which thread finishes which frame
+FINISH_THREADS = 2
 PoseFn = Callable[[np.ndarray], tuple[Rotation, np.ndarray]]  # t (N,) -> R_mrf_cam[N], t_mrf_cam (N, 3)
 
 
@@ -141,9 +146,25 @@ def simulate_digicam(run: RunDir, dcfg, target_truth, model: SceneModel, poses: 
         n_sub_all.append(n_sub)
         truth_rows.append((k, n_sub, lit, lt))
 
-    # a frame's exposure, noise and files (numpy, RNG fills and PNG coding release the GIL) run on a
-    # second thread while the next batch is planned and cast; each frame has its own noise stream
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="digicam-finish") as finisher:
+    def calibration() -> None:
+        if dcfg.calibration.n_views > 0:
+            images, views = render_calibration_images(cam, dcfg, stream(seed, "digicam.calibration"),
+                                                      stream(seed, "digicam.calibration.noise"), grid=renderer.rays)
+            board = board_geometry(dcfg.calibration)
+            dio.write_calibration(run, images, board)
+            _write_calibration_truth(run, views, T_bench_cam)
+            if T_bench_cam is not None:
+                from hdtsim.core.digicam_schema import CALIBRATION_DIR, VIEWS_JSON
+                from hdtsim.core.rundir import write_json_atomic
+
+                measured = survey_board_poses(views, T_bench_cam, dcfg.calibration,
+                                              stream(seed, "digicam.calibration_survey"))
+                write_json_atomic(dio.digicam_dir(run) / CALIBRATION_DIR / VIEWS_JSON,
+                                  views_document(measured, dcfg.calibration))
+
+    # a frame's exposure, noise and files (numpy, RNG fills and PNG coding release the GIL) run on
+    # FINISH_THREADS threads while the next batch is planned and cast; each frame has its own noise stream
+    with ThreadPoolExecutor(max_workers=FINISH_THREADS, thread_name_prefix="digicam-finish") as finisher:
         for k0 in range(0, F, nb):
             ks = np.arange(k0, min(F, k0 + nb))
             rendered = renderer.render_exposures(poses, ft.t_exposure_start_s[ks], ft.exposure_s)
@@ -156,9 +177,14 @@ def simulate_digicam(run: RunDir, dcfg, target_truth, model: SceneModel, poses: 
                 collect()
             if ticks is not None:
                 ticks(int(ks[-1]) + 1, F)
+        # the calibration views (their own streams and files) while the finishing threads finish the
+        # last frames
+        t3 = time.perf_counter()
+        calibration()
+        secs["calibration"] = time.perf_counter() - t3
         while pending:
             collect()
-    secs["frames"] = time.perf_counter() - t1
+    secs["frames"] = time.perf_counter() - t1 - secs["calibration"]
 
     q = R_mid.as_quat() if F else np.zeros((0, 4))
     rep = lambda a: np.repeat(np.asarray(a), L)  # noqa: E731
@@ -187,22 +213,6 @@ def simulate_digicam(run: RunDir, dcfg, target_truth, model: SceneModel, poses: 
                                        "cx_px": cam.cx, "cy_px": cam.cy, "skew": cam.skew,
                                        "dist_k1_k2_p1_p2_k3": list(cam.dist)})
     secs["tables"] = time.perf_counter() - t2
-    t3 = time.perf_counter()
-    if dcfg.calibration.n_views > 0:
-        images, views = render_calibration_images(cam, dcfg, stream(seed, "digicam.calibration"),
-                                                  stream(seed, "digicam.calibration.noise"), grid=renderer.rays)
-        board = board_geometry(dcfg.calibration)
-        dio.write_calibration(run, images, board)
-        _write_calibration_truth(run, views, T_bench_cam)
-        if T_bench_cam is not None:
-            from hdtsim.core.digicam_schema import CALIBRATION_DIR, VIEWS_JSON
-            from hdtsim.core.rundir import write_json_atomic
-
-            measured = survey_board_poses(views, T_bench_cam, dcfg.calibration,
-                                          stream(seed, "digicam.calibration_survey"))
-            write_json_atomic(dio.digicam_dir(run) / CALIBRATION_DIR / VIEWS_JSON,
-                              views_document(measured, dcfg.calibration))
-    secs["calibration"] = time.perf_counter() - t3
     nsub = np.array(n_sub_all).reshape(F, L) if F else np.zeros((0, L), int)
     vis = truth["visible"].reshape(F, L)
     return DigicamResult(F, led_frame, truth, secs, {
