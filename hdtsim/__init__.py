@@ -30,6 +30,18 @@ if (_root / "core" / "rundir.py").is_file() and (_root / "pyproject.toml").is_fi
         and not (_Path(__file__).resolve().parent / "core").is_dir():
     __path__.append(str(_root))  # type: ignore[name-defined]  # noqa: F821
 
+# Every compiled kernel of the package (numba, cache=True) keeps its compiled code in ONE place,
+# whichever module first imports numba: $NUMBA_CACHE_DIR, else ~/.cache/hdtsim/numba (lidarsim/_numba.py,
+# docs/lidar.md "Compiled code"). numba picks a kernel's cache directory when the kernel is decorated, so
+# this must happen before any subpackage is imported; without it the kernels of modules imported before
+# lidarsim (sled/, pipeline/ in `hdtsim process`) cached into __pycache__ and missed the warm-up's.
+import os as _os
+import sys as _sys
+
+_os.environ.setdefault("NUMBA_CACHE_DIR", str(_Path.home() / ".cache" / "hdtsim" / "numba"))
+if "numba" in _sys.modules:  # imported before hdtsim: it has read its config already
+    _sys.modules["numba"].config.CACHE_DIR = _os.environ["NUMBA_CACHE_DIR"]
+
 _API = ("scenario", "run", "target", "simulate", "scan", "digicam", "process", "validate", "read_table",
         "Run", "STAGES")
 

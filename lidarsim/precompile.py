@@ -1,19 +1,32 @@
-"""Compile every numba kernel of the LIDAR once, into the on-disk numba cache, so that no scan pays
-the compile (with an empty cache the first scan spends a minute or more compiling pulse_chain).
+"""Compile every numba kernel of the package once, into the on-disk numba cache, so that no run pays
+the compile (with an empty cache the first scan spends a minute or more compiling pulse_chain, the
+first process stage ten seconds more in the pipeline's kernels).
 
-    python -m hdtsim.lidarsim.precompile      # `make venv` runs it; a Dask worker can run it at start
+    python -m hdtsim.lidarsim.precompile      # `make venv` runs it; a Dask worker runs it at start
 
-The cache is the directory lidarsim._numba chooses at import: $NUMBA_CACHE_DIR when set, else
-~/.cache/hdtsim/numba (outside the source tree: it survives a reinstall and is shared by every
-process of the user on the machine, campaign workers and test sessions included). numba keys each entry
-by the source file's path and modification time, so an edited kernel recompiles by itself.
+The cache is the directory hdtsim/__init__.py and lidarsim._numba choose before any kernel is
+decorated: $NUMBA_CACHE_DIR when set, else ~/.cache/hdtsim/numba (outside the source tree: it survives
+a reinstall and is shared by every process of the user on the machine, campaign workers and test
+sessions included). numba keys each entry by the source file's path and modification time, so an
+edited kernel recompiles by itself.
 
-Each kernel is called on a few synthetic rows built with exactly the argument types a scan passes
-(the same NamedTuple structures from the same builders: waveform.beam_params, waveform_params,
-detection_params; float64 C-contiguous arrays, uint32 Mitsuba indices, int64 rows), so the cached
-specialisation is the one the scan looks up; `precompile()` then reports per kernel the seconds it
-took (about 0 when the cache already held it) and `check` mode fails when a scan-time signature
-was missing from the cache (tests/test_lidar_kernels.py).
+Two kinds of entry, together covering every `cache=True` kernel of the package
+(tests/test_precompile_coverage.py fails on a kernel that is in neither):
+- entries (`_kernels()`, names in `entry_names()`): a kernel called from Python. The LIDAR's are called on a few synthetic rows built with exactly
+  the argument types a scan passes (the same NamedTuple structures from the same builders:
+  waveform.beam_params, waveform_params, detection_params; float64 C-contiguous arrays, uint32 Mitsuba
+  indices, int64 rows); the others are compiled for the explicit signature(s) their call sites pass
+  (`dispatcher.compile(sig)`, nothing executed), the types taken from sample values with numba.typeof.
+- INNER: a kernel only ever called from other kernels (inline="always", or a plain callee): it is
+  compiled into its callers, which must be ENTRIES.
+`precompile()` reports per entry the seconds it took (about 0 when the cache already held it) and
+`--check` fails when an entry was missing from the cache (tests/test_lidar_precompile.py runs a whole
+`small` case after it and asserts that nothing compiles).
+
+Adding a kernel: give it `cache=True`; if Python calls it, add a line to `_signature_entries()` below,
+`_sig("pkg.module", "name", lambda: [(sample args...)])`, with values of exactly the types its call site
+passes (dtype, number of dimensions, C or F order; Python float/int for scalars), one tuple per
+specialisation; if only kernels call it, add it to INNER with its callers.
 """
 from __future__ import annotations
 
@@ -120,13 +133,121 @@ def _kernels():
         _fwhm_bins(np.zeros(1, np.int64), np.array([3.5]), np.array([0, 8], np.int64), bins,
                    np.exp(-0.5 * (bins - 3.5) ** 2))
 
-    return [("_pose.spline_pose", pose), ("_pose.beam_axes_mrf", axes), ("_fused.pulse_chain", chain),
-            ("_truth.compact_parts", parts), ("_refine.refine_hits", refine), ("_fused.counter_normals", normals),
-            ("waveform_out._fwhm_bins", fwhm)]
+    lidar = [("lidarsim._pose.spline_pose", pose), ("lidarsim._pose.beam_axes_mrf", axes),
+             ("lidarsim._fused.pulse_chain", chain), ("lidarsim._truth.compact_parts", parts),
+             ("lidarsim._refine.refine_hits", refine), ("lidarsim._fused.counter_normals", normals),
+             ("lidarsim.waveform_out._fwhm_bins", fwhm)]
+    return lidar + [(f"{mod}.{name}", thunk) for mod, name, thunk in _signature_entries()]
+
+
+def _f(*shape):
+    """A float64 C-contiguous sample array of `shape` (only its type matters)."""
+    return np.zeros(shape)
+
+
+def _i(*shape):
+    return np.zeros(shape, np.int64)
+
+
+def _b(*shape):
+    return np.zeros(shape, bool)
+
+
+def _sig(mod: str, name: str, samples):
+    """(module, kernel, thunk): the thunk compiles (or loads) hdtsim.<mod>.<name> for the types of each
+    sample argument tuple that `samples()` returns, without running it."""
+    def thunk():
+        import importlib
+
+        import numba
+
+        disp = getattr(importlib.import_module(f"hdtsim.{mod}"), name)
+        for args in samples():
+            disp.compile(tuple(numba.typeof(a) for a in args))
+    return mod, name, thunk
+
+
+def _ndtr():
+    from hdtsim.render.digicam_hits import scipy_ndtr
+
+    return scipy_ndtr()
+
+
+def _signature_entries():
+    """The kernels outside the LIDAR, each with the argument types of its call site(s) (file:function)."""
+    f, i, b, F = _f, _i, _b, float
+    return [
+        # sled/earth.py ecef_to_geodetic, normal_gravity_m_s2: 1-D float64 arrays
+        _sig("core.geodesy", "ecef_to_geodetic_xyz", lambda: [(f(2), f(2), f(2))]),
+        _sig("core.geodesy", "normal_gravity", lambda: [(f(2), f(2))]),
+        # sled/rotations.py compose: (N, 4) quaternion stacks
+        _sig("sled.rotations", "_compose_quat", lambda: [(f(2, 4), f(1, 4))]),
+        # sled/imu.py flicker_noise: c, phi, white noise (n, axes), start (axes,)
+        _sig("sled.imu", "gauss_markov_filter", lambda: [(F(0.5), F(0.9), f(4, 3), f(3))]),
+        # pipeline/navigation.py navigate: C0 v0 p0, dtheta dvel (n,3), dt (n,), bg ba w_ie, R_em t_em, prev dth dv
+        _sig("pipeline.strapdown", "integrate",
+             lambda: [(f(3, 3), f(3), f(3), f(4, 3), f(4, 3), f(4), f(3), f(3), f(3), f(3, 3), f(3), f(3), f(3))]),
+        # pipeline/attitude.py _AttitudeResiduals.__call__
+        _sig("pipeline.attitude", "_quat_matrix", lambda: [(f(4),)]),
+        _sig("pipeline.attitude", "_pixel_residuals", lambda: [(f(5, 3), f(5, 2), f(3, 3), f(5), F(0.0))]),
+        # pipeline/hazards.py _plane_fit (C-ordered rows, and the Fortran-ordered views of the LTS fit)
+        _sig("pipeline.hazards", "_normal_equations",
+             lambda: [(f(4, 6), b(4, 6), f(6, 3)), (np.asfortranarray(f(4, 6)), np.asfortranarray(b(4, 6)), f(6, 3))]),
+        _sig("pipeline.hazards", "_trimmed_selection", lambda: [(f(4, 6), f(4, 6), b(4, 6), i(4))]),
+        # render/calibration.py render_calibration_view: float32 samples, S per pixel
+        _sig("render.calibration", "_pixel_means", lambda: [(np.zeros(8, np.float32), 4)]),
+        # render/digicam_hits.py HitAccumulator.add / small_samples
+        _sig("render.digicam_hits", "touch_small_pixels",
+             lambda: [(i(3), i(3), i(3), i(3), i(3), i(3), i(3), i(3), b(3), 4, 4, i(3), i(3), 0)]),
+        _sig("render.digicam_hits", "accumulate_hits",
+             lambda: [(i(3), i(3), i(3), i(3), i(3), i(3), i(3), i(3), f(3), b(3), 4, 4, f(3), i(3),
+                       f(3), f(3), f(3), i(3))]),
+        _sig("render.digicam_hits", "merged_cells", lambda: [(i(3), 0, f(3), f(3), f(3), i(3), 4, 4)]),
+        # render/digicam.py DigicamRenderer._splat (scipy's ndtr as a C function pointer) and _clip_to_view
+        _sig("render.digicam_hits", "splat_psf", lambda: [(_ndtr(), i(3), f(3), f(3), f(3), F(1.0), 4, 4, 4, f(3))]),
+        _sig("render.digicam_hits", "view_extent", lambda: [(b(3, 2), f(3), f(3), F(1e9))]),
+    ]
+
+
+# kernels only called from other kernels: compiled into the callers named (entries, or inner kernels
+# whose own callers are); core.geodesy's two kernels are entries (arrays) and also compiled, for scalars,
+# into pipeline.strapdown.gravity_mrf
+_PC = "lidarsim._fused.pulse_chain"
+INNER: dict[str, tuple[str, ...]] = {
+    "lidarsim._peaks.rising_crossing": ("lidarsim._peaks.segment_peaks",),
+    "lidarsim._peaks.segment_peaks": (_PC,),
+    "lidarsim._truth.assign_segment": (_PC,),
+    "lidarsim._truth.pulse_parts": (_PC,),
+    "lidarsim._refine.refine_one": ("lidarsim._refine.refine_hits", _PC),
+    "lidarsim._pose.beam_axes_l": ("lidarsim._pose.beam_axes_mrf",),
+    "lidarsim._echo.power_extent_one": (_PC,),
+    "lidarsim._echo.plan_pulse": (_PC,),
+    "lidarsim._echo.edge_add": ("lidarsim._echo.sample_subray",),
+    "lidarsim._echo.sample_subray": (_PC,),
+    "lidarsim._echo.close_segment": (_PC,),
+    "lidarsim._fused.mix64": ("lidarsim._fused.pulse_key", "lidarsim._fused.counter_normal", "lidarsim._fused._zig_slow"),
+    "lidarsim._fused.pulse_key": ("lidarsim._fused.counter_normals", _PC),
+    "lidarsim._fused._u01": ("lidarsim._fused._zig_slow",),
+    "lidarsim._fused.counter_normal": ("lidarsim._fused.counter_normals", _PC),
+    "lidarsim._fused._zig_slow": ("lidarsim._fused.counter_normal",),
+    "lidarsim._fused._segment_scratch": (_PC,),
+    "lidarsim._fused._chain_outputs": (_PC,),
+    "pipeline.strapdown._cross": ("pipeline.strapdown.integrate",),
+    "pipeline.strapdown._expm": ("pipeline.strapdown.integrate",),
+    "pipeline.strapdown.gravity_mrf": ("pipeline.strapdown.integrate",),
+    "pipeline.hazards._kth_smallest": ("pipeline.hazards._trimmed_selection",),
+    "render.digicam_hits._pixel_of": ("render.digicam_hits.touch_small_pixels", "render.digicam_hits.accumulate_hits"),
+    "render.digicam_hits._pixel_weights": ("render.digicam_hits.splat_psf",),
+}
+
+
+def entry_names() -> list[str]:
+    """The kernels the warm-up calls or compiles (module path under hdtsim, then the kernel's name)."""
+    return [name for name, _ in _kernels()]
 
 
 def precompile(verbose: bool = False) -> dict[str, dict[str, float]]:
-    """Compile (or load from the cache) every LIDAR kernel; returns per kernel the wall and CPU
+    """Compile (or load from the cache) every kernel; returns per kernel the wall and CPU
     seconds of its first call and the seconds numba spent compiling in it (0: a cache hit)."""
     from numba.core import event
 
@@ -157,7 +278,7 @@ def precompile(verbose: bool = False) -> dict[str, dict[str, float]]:
                             "compile_s": float(sum(compiled[n0:])), "compiles": len(compiled) - n0}
             if verbose:
                 r = report[name]
-                print(f"  {name:26s} {r['wall_s']:7.2f} s wall {r['cpu_s']:7.2f} s CPU, "
+                print(f"  {name:44s} {r['wall_s']:7.2f} s wall {r['cpu_s']:7.2f} s CPU, "
                       f"{r['compiles']} compile(s) {r['compile_s']:.2f} s", flush=True)
     if verbose:
         print(f"numba cache: {cache_dir()}")
@@ -168,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     quiet = "-q" in argv
     if not quiet:
-        print("precompiling the LIDAR's numba kernels (once per machine and source version) ...", flush=True)
+        print("precompiling the numba kernels (once per machine and source version) ...", flush=True)
     t0 = time.perf_counter()
     rep = precompile(verbose=not quiet)
     if not quiet:
