@@ -17,8 +17,8 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[test]'
-	@# compile the LIDAR's numba kernels once into ~/.cache/hdtsim/numba ($$NUMBA_CACHE_DIR if set),
-	@# so the first scan does not spend a minute compiling (docs/lidar.md)
+	@# compile every numba kernel of the package once into ~/.cache/hdtsim/numba ($$NUMBA_CACHE_DIR if set),
+	@# so the first run does not spend minutes compiling (docs/lidar.md "Compiled code")
 	$(BIN)/python -m hdtsim.lidarsim.precompile
 	touch $(STAMP)
 

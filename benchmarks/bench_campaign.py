@@ -1,14 +1,24 @@
-"""Campaign benchmark: cases per minute with 1 and 2 workers (and their ratio), and the per-case
-overhead of the Dask path against the local process pool.
+"""Campaign benchmark: cases per minute with 1 and 2 workers (and their ratio), the per-case overhead of
+the executor and of Dask, and the memory of a worker over many cases.
 
-    .venv/bin/python benchmarks/bench_campaign.py [--cases 8] [--trivial 40]
+    .venv/bin/python benchmarks/bench_campaign.py [--cases 8] [--trivial 40]     # build + trivial
+    .venv/bin/python benchmarks/bench_campaign.py --workload hdt1b --cases 6     # real cases, 1 and 2 workers
+    .venv/bin/python benchmarks/bench_campaign.py --workload rss --cases 50 [--stages target,simulate,scan]
 
-Two workloads on the `small` scenario, target stage only (what runs on any machine):
-  build:   N cases, each a distinct hemisphere radius, so every case builds its own CAD target
-           (OCC + tessellation + STEP, a few seconds of CPU each; --no-prewarm): throughput and scaling.
-  trivial: M Monte Carlo repetitions of one cached target (survey draws only, ~50 ms each): the framework's cost per
-           case, local pool vs Dask LocalCluster, both with 2 workers.
-Each run uses a fresh target cache (build) or a pre-built one (trivial); figures in docs/campaigns.md.
+Workloads:
+  build:   N cases of the `small` scenario, target stage only, each a distinct hemisphere radius, so every
+           case builds its own CAD target (OCC + tessellation + STEP; --no-prewarm): throughput and scaling.
+  trivial: M Monte Carlo repetitions of one cached target (survey draws only, ~50 ms each): the framework's
+           cost per case, local pool vs Dask LocalCluster, both with 2 workers.
+  hdt1b:   N Monte Carlo repetitions of the whole hdt1b case (every stage, keep: metrics) with 1 and 2
+           local workers, and with 2 Dask workers (--dask): steady-state throughput, its ratio, and
+           per case the work (CPU seconds of the worker), the worker's idle gap between cases and the
+           client's CPU (what the campaign process serialises).
+  rss:     N repetitions of `small` (--stages, default all) in ONE worker: the worker's RSS after each case
+           (garbage collected) and its peak, with the growth per case fitted over the second half.
+Every result carries the load average before and after (the machine is shared: 2 cores here); figures
+in docs/campaigns.md. Worker-side figures come from DIR/events.jsonl (executor.run_case: t_start, t_end,
+cpu_s, rss_mb, peak_rss_mb).
 """
 from __future__ import annotations
 
@@ -20,13 +30,44 @@ import time
 from pathlib import Path
 
 
-def _campaign(tmp: Path, name: str, axes: list[dict], reps: int = 1) -> Path:
+def _campaign(tmp: Path, name: str, axes: list[dict], reps: int = 1, base: str = "small",
+              stages: list[str] | None = ("target",), keep: str = "all") -> Path:
     import yaml
 
     p = tmp / f"campaign_{name}.yaml"
-    p.write_text(yaml.safe_dump({"name": name, "base": "small", "seed": 1, "repetitions": reps,
-                                 "stages": ["target"], "sweep": {"axes": axes}}))
+    doc = {"name": name, "base": base, "seed": 1, "repetitions": reps, "keep": keep, "sweep": {"axes": axes}}
+    if stages is not None:
+        doc["stages"] = list(stages)
+    p.write_text(yaml.safe_dump(doc))
     return p
+
+
+def _events(out: Path) -> list[dict]:
+    return [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines() if x.strip()]
+
+
+def _median(v: list[float]) -> float:
+    v = sorted(v)
+    return float("nan") if not v else (v[len(v) // 2] if len(v) % 2 else 0.5 * (v[len(v) // 2 - 1] + v[len(v) // 2]))
+
+
+def _worker_figures(out: Path) -> dict:
+    """From events.jsonl: per case the worker's CPU seconds, its time in run_case outside the run itself,
+    and the idle gap of each worker between the end of one case and the start of its next (the
+    executor's dispatch and result collection, as the worker sees it)."""
+    ev = [e for e in _events(out) if e.get("t_start") is not None and not e.get("skipped")]
+    by_pid: dict = {}
+    for e in ev:
+        by_pid.setdefault(e["pid"], []).append(e)
+    gaps = []
+    for lst in by_pid.values():
+        lst.sort(key=lambda e: e["t_start"])
+        gaps += [b["t_start"] - a["t_end"] for a, b in zip(lst, lst[1:])]
+    return {"workers_seen": len(by_pid), "median_case_cpu_s": _median([e["cpu_s"] for e in ev]),
+            "median_case_wall_s": _median([e["t_end"] - e["t_start"] for e in ev]),
+            "median_run_case_extra_s": _median([e["t_end"] - e["t_start"] - (e["elapsed_s"] or 0) for e in ev]),
+            "median_idle_gap_s": _median(gaps), "max_idle_gap_s": max(gaps) if gaps else float("nan"),
+            "max_peak_rss_mb": max((e["peak_rss_mb"] for e in ev), default=float("nan"))}
 
 
 def _timed(file: Path, out: Path, **kw) -> dict:
@@ -35,26 +76,80 @@ def _timed(file: Path, out: Path, **kw) -> dict:
 
     exp = load_and_expand(file)
     stamps: list[float] = []
-    t0 = time.perf_counter()
+    load0 = os.getloadavg()[0]
+    t0, c0 = time.perf_counter(), time.process_time()
     s = run_campaign(exp, out, progress=lambda e, r, s: stamps.append(time.perf_counter()) if e in ("ok", "failed")
                      else None, **kw)
-    wall = time.perf_counter() - t0
+    wall, client_cpu = time.perf_counter() - t0, time.process_time() - c0
     assert s.n_failed == 0, [r["error"] for r in s.failed]
     n = s.n_cases
     steady = (n - 1) / (stamps[-1] - stamps[0]) * 60 if n > 1 and stamps[-1] > stamps[0] else float("nan")
     work = sum(r["elapsed_s"] or 0.0 for r in s.rows)
     return {"cases": n, "wall_s": wall, "cases_per_min": n / wall * 60, "steady_cases_per_min": steady,
-            "first_case_after_s": stamps[0] - t0, "mean_case_s": work / n}
+            "first_case_after_s": stamps[0] - t0, "mean_case_s": work / n,
+            "client_cpu_s": client_cpu, "client_cpu_per_case_s": client_cpu / n,
+            "load_before": load0, "load_after": os.getloadavg()[0], **_worker_figures(out)}
+
+
+def _hdt1b(tmp: Path, n: int, dask: bool) -> dict:
+    """N Monte Carlo hdt1b cases at 1 and 2 local workers (and 2 Dask workers), target prebuilt."""
+    from hdtsim.campaign.executor import prewarm_target
+    from hdtsim.campaign.sweep import load_and_expand
+
+    file = _campaign(tmp, "hdt1b", [], reps=n, base="hdt1b", stages=None, keep="metrics")
+    prewarm_target(load_and_expand(file).cases[0].config["target"])
+    res: dict = {}
+    for w in (1, 2):
+        res[f"hdt1b_local_w{w}"] = _timed(file, tmp / f"hdt1b_w{w}", workers=w)
+    if dask:
+        res["hdt1b_dask_w2"] = _timed(file, tmp / "hdt1b_dask_w2", workers=2, scheduler="local")
+    a, b = res["hdt1b_local_w1"], res["hdt1b_local_w2"]
+    res["hdt1b_steady_speedup_2_over_1"] = b["steady_cases_per_min"] / a["steady_cases_per_min"]
+    res["hdt1b_wall_speedup_2_over_1"] = b["cases_per_min"] / a["cases_per_min"]
+    res["hdt1b_cases_per_hour"] = {k: v["steady_cases_per_min"] * 60 for k, v in res.items() if isinstance(v, dict)}
+    return res
+
+
+def _rss(tmp: Path, n: int, stages: list[str] | None) -> dict:
+    """N small cases in one worker: RSS after each case, peak, and the growth per case (second half)."""
+    import numpy as np
+
+    from hdtsim.campaign.executor import prewarm_target
+    from hdtsim.campaign.sweep import load_and_expand
+
+    file = _campaign(tmp, "rss", [], reps=n, stages=stages, keep="metrics")
+    prewarm_target(load_and_expand(file).cases[0].config["target"])
+    out = tmp / "rss_w1"
+    t = _timed(file, out, workers=1)
+    ev = sorted((e for e in _events(out) if e.get("rss_mb") is not None), key=lambda e: e["t_start"])
+    rss = np.array([e["rss_mb"] for e in ev])
+    half = len(rss) // 2
+    slope = float(np.polyfit(np.arange(half, len(rss)), rss[half:], 1)[0]) if len(rss) - half >= 2 else float("nan")
+    return {"rss": {**t, "stages": stages or "all", "rss_after_case_mb": [round(float(x), 1) for x in rss],
+                    "peak_rss_mb": [round(e["peak_rss_mb"], 1) for e in ev],
+                    "growth_mb_per_case_second_half": slope,
+                    "rss_last_minus_case2_mb": float(rss[-1] - rss[min(1, len(rss) - 1)])}}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--cases", type=int, default=8, help="cases of the build workload")
     ap.add_argument("--trivial", type=int, default=40, help="cases of the trivial workload")
+    ap.add_argument("--workload", choices=["build+trivial", "hdt1b", "rss"], default="build+trivial")
+    ap.add_argument("--dask", action="store_true", help="hdt1b: also 2 Dask LocalCluster workers")
+    ap.add_argument("--stages", default=None, help="rss: comma-separated stages (default: every stage)")
     args = ap.parse_args()
-    res: dict = {"cpu_count": os.cpu_count()}
-    with tempfile.TemporaryDirectory() as td:
+    res: dict = {"cpu_count": os.cpu_count(), "workload": args.workload}
+    with tempfile.TemporaryDirectory(dir=os.environ.get("BENCH_TMP")) as td:
         tmp = Path(td)
+        if args.workload == "hdt1b":
+            res.update(_hdt1b(tmp, args.cases, args.dask))
+            print(json.dumps(res, indent=2))
+            return
+        if args.workload == "rss":
+            res.update(_rss(tmp, args.cases, args.stages.split(",") if args.stages else None))
+            print(json.dumps(res, indent=2))
+            return
         radii = [round(0.6 + 0.02 * i, 3) for i in range(args.cases)]
         build = _campaign(tmp, "build", [{"path": "target.hemispheres.0.radius_m", "values": radii}])
         for w in (1, 2):

@@ -42,6 +42,9 @@ from hdtsim.campaign.results import RESULTS, case_metrics, write_results
 from hdtsim.campaign.sweep import Case, Expansion
 from hdtsim.core.rundir import write_json_atomic
 
+# worker-side figures of a case, written to events.jsonl (not to results.parquet: they describe the
+# machine's run, not the case's result)
+_EVENT_STATS = ("t_start", "t_end", "cpu_s", "rss_mb", "peak_rss_mb")
 BULKY = ("truth/*.ply", "truth/*.step", "sensors/digicam/**/*.png", "sensors/digicam/**/*.exr",
          "sensors/lidar*.parquet", "products/points_*.parquet", "**/*.las")
 # test hook: a comma-separated list of case indices (or ids) whose run raises (documented in docs/campaigns.md)
@@ -123,8 +126,40 @@ def die_with_parent(parent_pid: int | None = None, poll_s: float = 1.0) -> None:
     threading.Thread(target=watch, name="hdtsim-parent-watch", daemon=True).start()
 
 
+def rss_mb() -> float:
+    """This process's resident set size now (MB = 2**20 bytes): /proc/self/statm on Linux, else psutil."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+    except (OSError, ValueError, IndexError):
+        import psutil
+
+        return psutil.Process().memory_info().rss / 2 ** 20
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident set size so far (MB): getrusage's ru_maxrss (KiB on Linux)."""
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 2 ** 20 if sys.platform == "darwin" else peak / 2 ** 10
+
+
+def _worker_stats(row: dict[str, Any], t_wall0: float, cpu0: float) -> dict[str, Any]:
+    """The worker's side of a case (events.jsonl, docs/campaigns.md "Memory" and "Overhead"): its pid, the
+    epoch seconds it started and ended the case, its CPU seconds (all threads), and the process's RSS
+    after the case (garbage collected first, so that what is left is what the worker keeps) and peak."""
+    import gc
+
+    gc.collect()
+    row.update(pid=os.getpid(), t_start=t_wall0, t_end=time.time(), cpu_s=time.process_time() - cpu0,
+               rss_mb=rss_mb(), peak_rss_mb=peak_rss_mb())
+    return row
+
+
 def run_case(task: dict[str, Any]) -> dict[str, Any]:
     """Run one case into its run directory; never raises (a failure is a row with status 'failed')."""
+    t_wall0, cpu0 = time.time(), time.process_time()
     row = done_row(task)
     if row is not None:
         row["skipped"] = True
@@ -153,14 +188,13 @@ def run_case(task: dict[str, Any]) -> dict[str, Any]:
                                                     "pid": os.getpid()})
         except OSError:
             pass
-        return row
+        return _worker_stats(row, t_wall0, cpu0)
     elapsed = time.perf_counter() - t0
     row = _row(task, "ok", elapsed_s=elapsed, metrics=case_metrics(root))
     write_json_atomic(root / "result.json", {k: row[k] for k in ("case_id", "elapsed_s", "metrics")})
     if task["keep"] == "metrics":
         prune(root)
-    row["pid"] = os.getpid()
-    return row
+    return _worker_stats(row, t_wall0, cpu0)
 
 
 def prewarm_target(target_config: dict[str, Any]) -> str:
@@ -483,7 +517,8 @@ def run_campaign(exp: Expansion, out: Path | str, workers: int | None = None, sc
                     summary.n_failed += 1
                 events.write(json.dumps({"t": time.time(), "case_id": task["case_id"], "index": task["index"],
                                          "status": row["status"], "elapsed_s": row.get("elapsed_s"),
-                                         "pid": row.get("pid"), "skipped": bool(row.get("skipped"))}) + "\n")
+                                         "pid": row.get("pid"), "skipped": bool(row.get("skipped")),
+                                         **{k: row.get(k) for k in _EVENT_STATS}}) + "\n")
                 events.flush()
                 if progress:
                     progress(row["status"], row, summary)
