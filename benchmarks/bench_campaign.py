@@ -150,12 +150,13 @@ def main() -> None:
             res.update(_rss(tmp, args.cases, args.stages.split(",") if args.stages else None))
             print(json.dumps(res, indent=2))
             return
-        radii = [round(0.6 + 0.02 * i, 3) for i in range(args.cases)]
-        build = _campaign(tmp, "build", [{"path": "target.hemispheres.0.radius_m", "values": radii}])
-        for w in (1, 2):
-            os.environ["HDTSIM_CACHE"] = str(tmp / f"cache_build_w{w}")  # every target built afresh
-            res[f"build_w{w}"] = _timed(build, tmp / f"build_w{w}", workers=w, prewarm=False)
-        res["build_speedup_2_over_1"] = res["build_w2"]["cases_per_min"] / res["build_w1"]["cases_per_min"]
+        if args.cases > 0:  # --cases 0: the trivial workload only
+            radii = [round(0.6 + 0.02 * i, 3) for i in range(args.cases)]
+            build = _campaign(tmp, "build", [{"path": "target.hemispheres.0.radius_m", "values": radii}])
+            for w in (1, 2):
+                os.environ["HDTSIM_CACHE"] = str(tmp / f"cache_build_w{w}")  # every target built afresh
+                res[f"build_w{w}"] = _timed(build, tmp / f"build_w{w}", workers=w, prewarm=False)
+            res["build_speedup_2_over_1"] = res["build_w2"]["cases_per_min"] / res["build_w1"]["cases_per_min"]
 
         os.environ["HDTSIM_CACHE"] = str(tmp / "cache_trivial")
         trivial = _campaign(tmp, "trivial", [], reps=args.trivial)  # one target, M seeds
@@ -173,6 +174,11 @@ def main() -> None:
         res["dask_per_case_s"] = 60 / dsk["steady_cases_per_min"] * 2
         res["dask_overhead_per_case_s"] = res["dask_per_case_s"] - res["local_per_case_s"]
         res["dask_overhead_per_case_wall_s"] = (dsk["wall_s"] - loc["wall_s"]) / args.trivial
+        # load-insensitive: CPU seconds per case in the worker (the case itself plus run_case's own work)
+        # and in the client (scheduling, result collection, results.parquet snapshots, events.jsonl)
+        for k in ("trivial_local_w2", "trivial_dask_w2"):
+            res[f"{k}_per_case_cpu_worker_s"] = res[k]["median_case_cpu_s"]
+            res[f"{k}_per_case_cpu_client_s"] = res[k]["client_cpu_per_case_s"]
     print(json.dumps(res, indent=2))
 
 
