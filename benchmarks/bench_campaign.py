@@ -11,7 +11,7 @@ Workloads:
   trivial: M Monte Carlo repetitions of one cached target (survey draws only, ~50 ms each): the framework's
            cost per case, local pool vs Dask LocalCluster, both with 2 workers.
   hdt1b:   N Monte Carlo repetitions of the whole hdt1b case (every stage, keep: metrics) with 1 and 2
-           local workers, and with 2 Dask workers (--dask): steady-state throughput, its ratio, and
+           local workers, 2 local workers without the thread limit (--unlimited) and 2 Dask workers (--dask): steady-state throughput, its ratio, and
            per case the work (CPU seconds of the worker), the worker's idle gap between cases and the
            client's CPU (what the campaign process serialises).
   rss:     N repetitions of `small` (--stages, default all) in ONE worker: the worker's RSS after each case
@@ -91,7 +91,7 @@ def _timed(file: Path, out: Path, **kw) -> dict:
             "load_before": load0, "load_after": os.getloadavg()[0], **_worker_figures(out)}
 
 
-def _hdt1b(tmp: Path, n: int, dask: bool) -> dict:
+def _hdt1b(tmp: Path, n: int, dask: bool, unlimited: bool) -> dict:
     """N Monte Carlo hdt1b cases at 1 and 2 local workers (and 2 Dask workers), target prebuilt."""
     from hdtsim.campaign.executor import prewarm_target
     from hdtsim.campaign.sweep import load_and_expand
@@ -101,6 +101,8 @@ def _hdt1b(tmp: Path, n: int, dask: bool) -> dict:
     res: dict = {}
     for w in (1, 2):
         res[f"hdt1b_local_w{w}"] = _timed(file, tmp / f"hdt1b_w{w}", workers=w)
+    if unlimited:  # 2 workers, each with numba's and Dr.Jit's default thread pools (one thread per core)
+        res["hdt1b_local_w2_threads_unlimited"] = _timed(file, tmp / "hdt1b_w2_unlim", workers=2, threads=None)
     if dask:
         res["hdt1b_dask_w2"] = _timed(file, tmp / "hdt1b_dask_w2", workers=2, scheduler="local")
     a, b = res["hdt1b_local_w1"], res["hdt1b_local_w2"]
@@ -137,13 +139,15 @@ def main() -> None:
     ap.add_argument("--trivial", type=int, default=40, help="cases of the trivial workload")
     ap.add_argument("--workload", choices=["build+trivial", "hdt1b", "rss"], default="build+trivial")
     ap.add_argument("--dask", action="store_true", help="hdt1b: also 2 Dask LocalCluster workers")
+    ap.add_argument("--unlimited", action="store_true",
+                    help="hdt1b: also 2 local workers without the per-worker thread limit")
     ap.add_argument("--stages", default=None, help="rss: comma-separated stages (default: every stage)")
     args = ap.parse_args()
     res: dict = {"cpu_count": os.cpu_count(), "workload": args.workload}
     with tempfile.TemporaryDirectory(dir=os.environ.get("BENCH_TMP")) as td:
         tmp = Path(td)
         if args.workload == "hdt1b":
-            res.update(_hdt1b(tmp, args.cases, args.dask))
+            res.update(_hdt1b(tmp, args.cases, args.dask, args.unlimited))
             print(json.dumps(res, indent=2))
             return
         if args.workload == "rss":

@@ -94,7 +94,10 @@ def run_cmd(file: Path = typer.Argument(..., help="Campaign file (YAML)."),
                                          help="Build each distinct target once before dispatching the cases."),
             overwrite: bool = typer.Option(False, "--overwrite",
                                            help="Replace what DIR holds when it is another campaign (refused "
-                                                "without it).")) -> None:
+                                                "without it)."),
+            threads: Optional[int] = typer.Option(None, "--threads-per-worker", min=0, max=4096,
+                                                  help="numba/Dr.Jit threads of each local worker (default: the "
+                                                       "cores shared out among the workers; 0: no limit).")) -> None:
     """Run (or resume) every case of a campaign; writes DIR/results.parquet."""
     from hdtsim.campaign.executor import CampaignLocked, CampaignMismatch, SharedStorageError, run_campaign
     from hdtsim.campaign.sweep import load_and_expand
@@ -111,7 +114,7 @@ def run_cmd(file: Path = typer.Argument(..., help="Campaign file (YAML)."),
     prog = _Progress(quiet)
     try:
         summary = run_campaign(exp, out, workers=workers, scheduler=scheduler, progress=prog, prewarm=prewarm,
-                               overwrite=overwrite)
+                               overwrite=overwrite, threads="auto" if threads is None else (threads or None))
     except CampaignLocked as exc:
         _fail(exc, 3)
     except (CampaignMismatch, SharedStorageError) as exc:

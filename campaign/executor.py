@@ -44,7 +44,7 @@ from hdtsim.core.rundir import write_json_atomic
 
 # worker-side figures of a case, written to events.jsonl (not to results.parquet: they describe the
 # machine's run, not the case's result)
-_EVENT_STATS = ("t_start", "t_end", "cpu_s", "rss_mb", "peak_rss_mb")
+_EVENT_STATS = ("t_start", "t_end", "cpu_s", "rss_mb", "peak_rss_mb", "threads")
 BULKY = ("truth/*.ply", "truth/*.step", "sensors/digicam/**/*.png", "sensors/digicam/**/*.exr",
          "sensors/lidar*.parquet", "products/points_*.parquet", "**/*.las")
 # test hook: a comma-separated list of case indices (or ids) whose run raises (documented in docs/campaigns.md)
@@ -152,9 +152,51 @@ def _worker_stats(row: dict[str, Any], t_wall0: float, cpu0: float) -> dict[str,
     import gc
 
     gc.collect()
+    threads = {}
+    if "numba" in sys.modules:
+        threads["numba"] = sys.modules["numba"].get_num_threads()
+    if "drjit" in sys.modules:
+        threads["drjit"] = sys.modules["drjit"].thread_count()
     row.update(pid=os.getpid(), t_start=t_wall0, t_end=time.time(), cpu_s=time.process_time() - cpu0,
-               rss_mb=rss_mb(), peak_rss_mb=peak_rss_mb())
+               rss_mb=rss_mb(), peak_rss_mb=peak_rss_mb(), threads=threads)
     return row
+
+
+def worker_threads(workers: int, cpus: int | None = None) -> int | None:
+    """The compute threads each of `workers` worker processes on one machine should use: the cores
+    shared out (at least 1), or None (no limit) for a single worker. A case's numba kernels and Dr.Jit
+    casts each start a thread per core; with every worker doing so, W workers on C cores run W*C
+    threads that preempt one another (docs/campaigns.md "Scaling")."""
+    cpus = (os.cpu_count() or 1) if cpus is None else cpus
+    return None if workers <= 1 else max(1, cpus // workers)
+
+
+def limit_threads(threads: int | None) -> dict[str, int]:
+    """In a worker: cap numba's and Dr.Jit's thread pools at `threads` (None: leave them). numba reads
+    NUMBA_NUM_THREADS when it is first imported (a spawned worker has not imported it yet; if it has,
+    numba.set_num_threads caps this thread's parallel regions); Dr.Jit's pool is resized now. Outputs do
+    not depend on it: the LIDAR kernels and the receiver noise are thread-count independent (tested) and
+    Dr.Jit computes each ray on its own; docs/campaigns.md states the byte-for-byte check."""
+    if not threads:
+        return {}
+    os.environ["NUMBA_NUM_THREADS"] = str(int(threads))
+    if "numba" in sys.modules:
+        import numba
+
+        numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
+    from hdtsim.render.variant import mitsuba
+
+    mitsuba()  # Dr.Jit only through the variant chooser (it picks libLLVM before drjit is imported)
+    import drjit as dr
+
+    dr.set_thread_count(int(threads))
+    return {"numba": int(os.environ["NUMBA_NUM_THREADS"]), "drjit": int(dr.thread_count())}
+
+
+def init_local_worker(parent_pid: int, threads: int | None) -> None:
+    """The local pool's worker initializer: die with the campaign process, then cap the threads."""
+    die_with_parent(parent_pid)
+    limit_threads(threads)
 
 
 def run_case(task: dict[str, Any]) -> dict[str, Any]:
@@ -210,18 +252,20 @@ def prewarm_target(target_config: dict[str, Any]) -> str:
 # --------------------------------------------------------------------------------------- backends
 
 class LocalBackend:
-    """A pool of `workers` spawned processes; workers=0 runs in this process (debugging)."""
+    """A pool of `workers` spawned processes; workers=0 runs in this process (debugging). `threads`: the
+    compute threads of each worker ('auto': the cores shared out, `worker_threads`; None: no limit)."""
 
     name = "local"
 
-    def __init__(self, workers: int | None = None):
+    def __init__(self, workers: int | None = None, threads: int | str | None = "auto"):
         self.workers = (os.cpu_count() or 1) if workers is None else int(workers)
+        self.threads = worker_threads(self.workers) if threads == "auto" else threads
         self.pool = None
         if self.workers > 0:
             import multiprocessing as mp
 
             self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
-                                            initializer=die_with_parent, initargs=(os.getpid(),))
+                                            initializer=init_local_worker, initargs=(os.getpid(), self.threads))
 
     def map_unordered(self, fn: Callable, items: list[Any]) -> Iterator[tuple[int, Any, BaseException | None]]:
         if self.pool is None:
@@ -251,10 +295,11 @@ class DaskBackend:
 
     name = "dask"
 
-    def __init__(self, address: str, workers: int | None = None):
+    def __init__(self, address: str, workers: int | None = None, threads: int | str | None = "auto"):
         from dask.distributed import Client, LocalCluster
 
         self.cluster = None
+        self.threads = None
         if address == "local":
             n = workers or os.cpu_count() or 1
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
@@ -263,6 +308,9 @@ class DaskBackend:
             # a LocalCluster's nannies are this process's children, its workers theirs: all die with it
             self.client.run(die_with_parent, nanny=True)
             self.client.run(die_with_parent)
+            # the workers share this machine's cores (before warm_kernels imports numba on them)
+            self.threads = worker_threads(n) if threads == "auto" else threads
+            self.client.run(limit_threads, self.threads)
         else:
             self.client = Client(address)
         self.workers = len(self.client.scheduler_info().get("workers", {}))
@@ -352,8 +400,8 @@ def warm_worker_kernels() -> float:
     return time.perf_counter() - t0
 
 
-def make_backend(workers: int | None = None, scheduler: str | None = None):
-    return DaskBackend(scheduler, workers) if scheduler else LocalBackend(workers)
+def make_backend(workers: int | None = None, scheduler: str | None = None, threads: int | str | None = "auto"):
+    return DaskBackend(scheduler, workers, threads) if scheduler else LocalBackend(workers, threads)
 
 
 # --------------------------------------------------------------------------------------- campaign
@@ -370,6 +418,7 @@ class CampaignSummary:
     backend: str = "local"
     workers: int = 0
     worker_warmup_s: dict[str, float] = field(default_factory=dict)  # Dask: per worker, loading the kernels
+    worker_threads: int | None = None  # each worker's numba/Dr.Jit threads (None: not limited)
 
     @property
     def failed(self) -> list[dict[str, Any]]:
@@ -442,13 +491,15 @@ def _lock(out: Path):
 
 def run_campaign(exp: Expansion, out: Path | str, workers: int | None = None, scheduler: str | None = None,
                  progress: Callable[[str, dict[str, Any], CampaignSummary], None] | None = None,
-                 flush_every_s: float = 5.0, prewarm: bool = True, overwrite: bool = False) -> CampaignSummary:
+                 flush_every_s: float = 5.0, prewarm: bool = True, overwrite: bool = False,
+                 threads: int | str | None = "auto") -> CampaignSummary:
     """Run (or resume) every case of an expanded campaign into `out`; returns the summary.
 
     progress(event, row, summary) is called with event 'start' (row = {}), 'skip' (already done),
     'ok' or 'failed' as cases finish. prewarm: build each distinct target into the cache before the
     cases are dispatched (so no two workers build the same one). A DIR that holds another campaign is
-    refused (CampaignMismatch) unless `overwrite`."""
+    refused (CampaignMismatch) unless `overwrite`. threads: each worker's compute threads ('auto': the
+    machine's cores shared out among the local workers, LocalBackend; None: no limit)."""
     out = Path(out)
     (out / "cases").mkdir(parents=True, exist_ok=True)
     lock = _lock(out)
@@ -484,8 +535,9 @@ def run_campaign(exp: Expansion, out: Path | str, workers: int | None = None, sc
             summary.elapsed_s = time.perf_counter() - t_start
             return summary
         stages = exp.campaign.stages
-        backend = make_backend(workers, scheduler)
+        backend = make_backend(workers, scheduler, threads)
         summary.backend, summary.workers = backend.name, backend.workers
+        summary.worker_threads = backend.threads
         if isinstance(backend, DaskBackend):
             try:
                 backend.check_shared_storage(out)

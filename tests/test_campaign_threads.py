@@ -1,0 +1,53 @@
+"""Each local worker's compute threads: the cores shared out among the workers (executor.worker_threads,
+limit_threads), and outputs that do not depend on it (docs/campaigns.md "Scaling")."""
+import json
+
+import pytest
+import yaml
+
+
+def test_worker_threads_share_the_cores_out():
+    from hdtsim.campaign.executor import worker_threads
+
+    assert worker_threads(0, cpus=2) is None and worker_threads(1, cpus=2) is None  # one worker: no limit
+    assert worker_threads(2, cpus=2) == 1
+    assert worker_threads(3, cpus=2) == 1  # never below one thread
+    assert worker_threads(4, cpus=16) == 4
+    assert worker_threads(3, cpus=16) == 5
+
+
+def test_limit_threads_none_changes_nothing(monkeypatch):
+    from hdtsim.campaign.executor import limit_threads
+
+    monkeypatch.delenv("NUMBA_NUM_THREADS", raising=False)
+    assert limit_threads(None) == {}
+    import os
+
+    assert "NUMBA_NUM_THREADS" not in os.environ
+
+
+@pytest.mark.slow
+def test_two_workers_with_one_thread_each_write_the_same_files(tmp_path):
+    """2 cases of `small` (target, simulate, scan) with 1 worker (threads not limited) and with 2 workers
+    of 1 numba / 1 Dr.Jit thread each: the workers report the limit, and every file hash of every case's
+    manifest is the same."""
+    from hdtsim.campaign.executor import run_campaign
+    from hdtsim.campaign.sweep import load_and_expand
+
+    f = tmp_path / "c.yaml"
+    f.write_text(yaml.safe_dump({"name": "thr", "base": "small", "seed": 5, "repetitions": 2,
+                                 "stages": ["target", "simulate", "scan"]}))
+    exp = load_and_expand(f)
+    files = {}
+    for w in (1, 2):
+        out = tmp_path / f"w{w}"
+        s = run_campaign(exp, out, workers=w)
+        assert s.n_failed == 0, [r["error"] for r in s.failed]
+        ev = [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
+        if w == 2:
+            assert s.worker_threads is not None
+            assert all(e["threads"] == {"numba": s.worker_threads, "drjit": s.worker_threads} for e in ev), ev
+        files[w] = {c.case_id: json.loads((out / "cases" / c.case_id / "manifest.json").read_text())["files"]
+                    for c in exp.cases}
+    assert files[1] == files[2]
+    assert any(k.endswith("lidar.parquet") for k in next(iter(files[1].values())))
