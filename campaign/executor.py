@@ -171,7 +171,11 @@ def worker_threads(workers: int, cpus: int | None = None) -> int | None:
     return None if workers <= 1 else max(1, cpus // workers)
 
 
-def limit_threads(threads: int | None) -> dict[str, int]:
+_DRJIT_THREADS: int | None = None  # a Dr.Jit thread limit still to apply in this worker (limit_threads)
+_RENDERING_STAGES = {"scan", "digicam"}
+
+
+def limit_threads(threads: int | None, drjit: bool = True) -> dict[str, int]:
     """In a worker: cap numba's and Dr.Jit's thread pools at `threads` (None: leave them). numba reads
     NUMBA_NUM_THREADS when it is first imported (a spawned worker has not imported it yet; if it has,
     numba.set_num_threads caps this thread's parallel regions); Dr.Jit's pool is resized now. Outputs do
@@ -179,11 +183,16 @@ def limit_threads(threads: int | None) -> dict[str, int]:
     Dr.Jit computes each ray on its own; docs/campaigns.md states the byte-for-byte check."""
     if not threads:
         return {}
+    global _DRJIT_THREADS
     os.environ["NUMBA_NUM_THREADS"] = str(int(threads))
     if "numba" in sys.modules:
         import numba
 
         numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
+    if not drjit:  # applied by run_case before the first case that renders (no Mitsuba import for others)
+        _DRJIT_THREADS = int(threads)
+        return {"numba": int(threads)}
+    _DRJIT_THREADS = None
     from hdtsim.render.variant import mitsuba
 
     mitsuba()  # Dr.Jit only through the variant chooser (it picks libLLVM before drjit is imported)
@@ -194,9 +203,10 @@ def limit_threads(threads: int | None) -> dict[str, int]:
 
 
 def init_local_worker(parent_pid: int, threads: int | None) -> None:
-    """The local pool's worker initializer: die with the campaign process, then cap the threads."""
+    """The local pool's worker initializer: die with the campaign process, then cap the threads (Dr.Jit's
+    when the first case that renders starts)."""
     die_with_parent(parent_pid)
-    limit_threads(threads)
+    limit_threads(threads, drjit=False)
 
 
 def run_case(task: dict[str, Any]) -> dict[str, Any]:
@@ -216,6 +226,8 @@ def run_case(task: dict[str, Any]) -> dict[str, Any]:
 
         if _injected_fault(task):
             raise RuntimeError(f"injected failure ({FAULT_ENV})")
+        if _DRJIT_THREADS and (task["stages"] is None or _RENDERING_STAGES & set(task["stages"])):
+            limit_threads(_DRJIT_THREADS)
         sc = Scenario.model_validate(task["config"])
         run_scenario(sc, root, stages=task["stages"], overwrite=True, command=f"campaign case {task['case_id']}")
     except BaseException as exc:  # noqa: BLE001 - a case's failure must not stop the campaign
