@@ -333,8 +333,8 @@ class DaskBackend:
         check_shared_storage(self.client, out)
 
     def warm_kernels(self) -> dict[str, float]:
-        """Load (or, on a machine whose numba cache is empty, compile once) the LIDAR kernels on every
-        worker before the first case: per worker the seconds it took (docs/campaigns.md)."""
+        """Load (or, on a machine whose numba cache is empty, compile once) every numba kernel of the
+        package on every worker before the first case: per worker the seconds it took (docs/campaigns.md)."""
         return {w: r for w, r in self.client.run(warm_worker_kernels).items()}
 
     def map_unordered(self, fn: Callable, items: list[Any]) -> Iterator[tuple[int, Any, BaseException | None]]:
@@ -403,8 +403,8 @@ def check_shared_storage(client: Any, out: Path) -> None:
 
 
 def warm_worker_kernels() -> float:
-    """On a worker: the LIDAR kernels from the numba cache (compiled once when the machine's cache is
-    empty); the seconds it took."""
+    """On a worker: every numba kernel of the package from the numba cache (compiled once when the
+    machine's cache is empty); the seconds it took."""
     from hdtsim.lidarsim.precompile import precompile
 
     t0 = time.perf_counter()
