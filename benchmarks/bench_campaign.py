@@ -15,7 +15,7 @@ Workloads:
            per case the work (CPU seconds of the worker), the worker's idle gap between cases and the
            client's CPU (what the campaign process serialises).
   rss:     N repetitions of `small` (--stages, default all) in ONE worker: the worker's RSS after each case
-           (garbage collected) and its peak, with the growth per case fitted over the second half.
+           (no collection forced) and its peak, with the growth per case fitted over the second half.
 Every result carries the load average before and after (the machine is shared: 2 cores here); figures
 in docs/campaigns.md. Worker-side figures come from DIR/events.jsonl (executor.run_case: t_start, t_end,
 cpu_s, rss_mb, peak_rss_mb).

@@ -148,10 +148,8 @@ def peak_rss_mb() -> float:
 def _worker_stats(row: dict[str, Any], t_wall0: float, cpu0: float) -> dict[str, Any]:
     """The worker's side of a case (events.jsonl, docs/campaigns.md "Memory" and "Overhead"): its pid, the
     epoch seconds it started and ended the case, its CPU seconds (all threads), and the process's RSS
-    after the case (garbage collected first, so that what is left is what the worker keeps) and peak."""
-    import gc
-
-    gc.collect()
+    after the case and its peak. No garbage collection is forced first: a full gc.collect() of a worker's
+    heap (Mitsuba, Dr.Jit, numba objects) cost 0.44 s a case (cProfile, small scan cases, load ~10)."""
     threads = {}
     if "numba" in sys.modules:
         threads["numba"] = sys.modules["numba"].get_num_threads()
