@@ -71,7 +71,7 @@ def _worker_figures(out: Path) -> dict:
 
 
 def _timed(file: Path, out: Path, **kw) -> dict:
-    from hdtsim.campaign.executor import run_campaign
+    from hdtsim.campaign.executor import peak_rss_mb, run_campaign
     from hdtsim.campaign.sweep import load_and_expand
 
     exp = load_and_expand(file)
@@ -88,7 +88,8 @@ def _timed(file: Path, out: Path, **kw) -> dict:
     return {"cases": n, "wall_s": wall, "cases_per_min": n / wall * 60, "steady_cases_per_min": steady,
             "first_case_after_s": stamps[0] - t0, "mean_case_s": work / n,
             "client_cpu_s": client_cpu, "client_cpu_per_case_s": client_cpu / n,
-            "load_before": load0, "load_after": os.getloadavg()[0], **_worker_figures(out)}
+            "load_before": load0, "load_after": os.getloadavg()[0], "client_peak_rss_mb": peak_rss_mb(),
+            **_worker_figures(out)}
 
 
 def _hdt1b(tmp: Path, n: int, dask: bool, unlimited: bool) -> dict:
