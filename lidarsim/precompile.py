@@ -12,13 +12,14 @@ edited kernel recompiles by itself.
 
 Two kinds of entry, together covering every `cache=True` kernel of the package
 (tests/test_precompile_coverage.py fails on a kernel that is in neither):
-- entries (`_kernels()`, names in `entry_names()`): a kernel called from Python. The LIDAR's are called on a few synthetic rows built with exactly
-  the argument types a scan passes (the same NamedTuple structures from the same builders:
-  waveform.beam_params, waveform_params, detection_params; float64 C-contiguous arrays, uint32 Mitsuba
-  indices, int64 rows); the others are compiled for the explicit signature(s) their call sites pass
-  (`dispatcher.compile(sig)`, nothing executed), the types taken from sample values with numba.typeof.
+- entries (`_kernels()`, names in `entry_names()`): a kernel called from Python. The LIDAR's are called
+  on a few synthetic rows built with exactly the argument types a scan passes (the same NamedTuple
+  structures from the same builders: waveform.beam_params, waveform_params, detection_params; float64
+  C-contiguous arrays, uint32 Mitsuba indices, int64 rows); the others are compiled for the explicit
+  signature(s) their call sites pass (`dispatcher.compile(sig)`, nothing executed), the types taken
+  from sample values with numba.typeof.
 - INNER: a kernel only ever called from other kernels (inline="always", or a plain callee): it is
-  compiled into its callers, which must be ENTRIES.
+  compiled into its callers, which are entries or INNER kernels that lead to one.
 `precompile()` reports per entry the seconds it took (about 0 when the cache already held it) and
 `--check` fails when an entry was missing from the cache (tests/test_lidar_precompile.py runs a whole
 `small` case after it and asserts that nothing compiles).
