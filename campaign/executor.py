@@ -138,7 +138,17 @@ def rss_mb() -> float:
 
 
 def peak_rss_mb() -> float:
-    """This process's peak resident set size so far (MB): getrusage's ru_maxrss (KiB on Linux)."""
+    """This process's peak resident set size so far (MB): VmHWM of /proc/self/status on Linux (this
+    program's own: getrusage's ru_maxrss also counts the RSS the parent had when it forked the process
+    that exec'd into a spawned worker, 660 MB for a campaign process that has imported CadQuery), else
+    ru_maxrss."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 2 ** 10
+    except (OSError, ValueError, IndexError):
+        pass
     import resource
 
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss

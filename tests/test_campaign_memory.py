@@ -21,6 +21,25 @@ def test_rss_figures_follow_an_allocation():
     assert during - after > 150  # numpy returns a large block to the system at once
 
 
+def _child_peak() -> float:
+    from hdtsim.campaign.executor import peak_rss_mb
+
+    return peak_rss_mb()
+
+
+def test_a_spawned_worker_reports_its_own_peak_not_its_parents():
+    """getrusage's ru_maxrss of a spawned process includes the parent's RSS at fork; peak_rss_mb must not."""
+    import multiprocessing as mp
+
+    from hdtsim.campaign.executor import peak_rss_mb
+
+    a = np.ones(300 * 2 ** 20 // 8)  # the parent holds 300 MB more than the child will
+    with mp.get_context("spawn").Pool(1) as pool:
+        child = pool.apply(_child_peak)
+    assert peak_rss_mb() - child > 250, (peak_rss_mb(), child)
+    del a
+
+
 @pytest.mark.slow
 def test_a_worker_does_not_grow_over_cases(tmp_path):
     """12 Monte Carlo cases of `small` (target, simulate, scan: the Mitsuba scene, Dr.Jit casts and the
