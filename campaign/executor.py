@@ -140,8 +140,7 @@ def rss_mb() -> float:
 def peak_rss_mb() -> float:
     """This process's peak resident set size so far (MB): VmHWM of /proc/self/status on Linux (this
     program's own: getrusage's ru_maxrss also counts the RSS the parent had when it forked the process
-    that exec'd into a spawned worker, 660 MB for a campaign process that has imported CadQuery), else
-    ru_maxrss."""
+    that exec'd into a spawned worker: 660 MB in a benchmark's campaign process), else ru_maxrss."""
     try:
         with open("/proc/self/status") as f:
             for line in f:
@@ -156,7 +155,7 @@ def peak_rss_mb() -> float:
 
 
 def _worker_stats(row: dict[str, Any], t_wall0: float, cpu0: float) -> dict[str, Any]:
-    """The worker's side of a case (events.jsonl, docs/campaigns.md "Memory" and "Overhead"): its pid, the
+    """The worker's side of a case (events.jsonl; docs/campaigns.md "Memory", "Scaling"): its pid, the
     epoch seconds it started and ended the case, its CPU seconds (all threads), and the process's RSS
     after the case and its peak. No garbage collection is forced first: a full gc.collect() of a worker's
     heap (Mitsuba, Dr.Jit, numba objects) cost 0.44 s a case (cProfile, small scan cases, load ~10)."""
@@ -174,7 +173,7 @@ def worker_threads(workers: int, cpus: int | None = None) -> int | None:
     """The compute threads each of `workers` worker processes on one machine should use: the cores
     shared out (at least 1), or None (no limit) for a single worker. A case's numba kernels and Dr.Jit
     casts each start a thread per core; with every worker doing so, W workers on C cores run W*C
-    threads that preempt one another (docs/campaigns.md "Scaling")."""
+    threads that preempt one another (docs/campaigns.md, "Running": threads per worker)."""
     cpus = (os.cpu_count() or 1) if cpus is None else cpus
     return None if workers <= 1 else max(1, cpus // workers)
 

@@ -1,5 +1,5 @@
 """Each local worker's compute threads: the cores shared out among the workers (executor.worker_threads,
-limit_threads), and outputs that do not depend on it (docs/campaigns.md "Scaling")."""
+limit_threads), and outputs that do not depend on it (docs/campaigns.md, "Running": threads per worker)."""
 import json
 
 import pytest
