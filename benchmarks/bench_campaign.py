@@ -63,7 +63,11 @@ def _worker_figures(out: Path) -> dict:
     for lst in by_pid.values():
         lst.sort(key=lambda e: e["t_start"])
         gaps += [b["t_start"] - a["t_end"] for a, b in zip(lst, lst[1:])]
+    wall = _median([e["t_end"] - e["t_start"] for e in ev])
     return {"workers_seen": len(by_pid), "median_case_cpu_s": _median([e["cpu_s"] for e in ev]),
+            # steady-state throughput from the workers' own case times (first-to-last finish is biased
+            # for a few cases on 2 workers, which finish in pairs)
+            "cases_per_hour_from_case_wall": len(by_pid) * 3600 / wall if wall == wall and wall > 0 else float("nan"),
             "median_case_wall_s": _median([e["t_end"] - e["t_start"] for e in ev]),
             "median_run_case_extra_s": _median([e["t_end"] - e["t_start"] - (e["elapsed_s"] or 0) for e in ev]),
             "median_idle_gap_s": _median(gaps), "max_idle_gap_s": max(gaps) if gaps else float("nan"),
@@ -108,6 +112,7 @@ def _hdt1b(tmp: Path, n: int, dask: bool, unlimited: bool) -> dict:
         res["hdt1b_dask_w2"] = _timed(file, tmp / "hdt1b_dask_w2", workers=2, scheduler="local")
     a, b = res["hdt1b_local_w1"], res["hdt1b_local_w2"]
     res["hdt1b_steady_speedup_2_over_1"] = b["steady_cases_per_min"] / a["steady_cases_per_min"]
+    res["hdt1b_case_wall_speedup_2_over_1"] = b["cases_per_hour_from_case_wall"] / a["cases_per_hour_from_case_wall"]
     res["hdt1b_wall_speedup_2_over_1"] = b["cases_per_min"] / a["cases_per_min"]
     res["hdt1b_cases_per_hour"] = {k: v["steady_cases_per_min"] * 60 for k, v in res.items() if isinstance(v, dict)}
     return res
