@@ -42,6 +42,9 @@ from hdtsim.campaign.results import RESULTS, case_metrics, write_results
 from hdtsim.campaign.sweep import Case, Expansion
 from hdtsim.core.rundir import write_json_atomic
 
+# worker-side figures of a case, written to events.jsonl (not to results.parquet: they describe the
+# machine's run, not the case's result)
+_EVENT_STATS = ("t_start", "t_end", "cpu_s", "rss_mb", "peak_rss_mb", "threads")
 BULKY = ("truth/*.ply", "truth/*.step", "sensors/digicam/**/*.png", "sensors/digicam/**/*.exr",
          "sensors/lidar*.parquet", "products/points_*.parquet", "**/*.las")
 # test hook: a comma-separated list of case indices (or ids) whose run raises (documented in docs/campaigns.md)
@@ -123,8 +126,99 @@ def die_with_parent(parent_pid: int | None = None, poll_s: float = 1.0) -> None:
     threading.Thread(target=watch, name="hdtsim-parent-watch", daemon=True).start()
 
 
+def rss_mb() -> float:
+    """This process's resident set size now (MB = 2**20 bytes): /proc/self/statm on Linux, else psutil."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+    except (OSError, ValueError, IndexError):
+        import psutil
+
+        return psutil.Process().memory_info().rss / 2 ** 20
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident set size so far (MB): VmHWM of /proc/self/status on Linux (this
+    program's own: getrusage's ru_maxrss also counts the RSS the parent had when it forked the process
+    that exec'd into a spawned worker: 660 MB in a benchmark's campaign process), else ru_maxrss."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 2 ** 10
+    except (OSError, ValueError, IndexError):
+        pass
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 2 ** 20 if sys.platform == "darwin" else peak / 2 ** 10
+
+
+def _worker_stats(row: dict[str, Any], t_wall0: float, cpu0: float) -> dict[str, Any]:
+    """The worker's side of a case (events.jsonl; docs/campaigns.md "Memory", "Scaling"): its pid, the
+    epoch seconds it started and ended the case, its CPU seconds (all threads), and the process's RSS
+    after the case and its peak. No garbage collection is forced first: a full gc.collect() of a worker's
+    heap (Mitsuba, Dr.Jit, numba objects) cost 0.44 s a case (cProfile, small scan cases, load ~10)."""
+    threads = {}
+    if "numba" in sys.modules:
+        threads["numba"] = sys.modules["numba"].get_num_threads()
+    if "drjit" in sys.modules:
+        threads["drjit"] = sys.modules["drjit"].thread_count()
+    row.update(pid=os.getpid(), t_start=t_wall0, t_end=time.time(), cpu_s=time.process_time() - cpu0,
+               rss_mb=rss_mb(), peak_rss_mb=peak_rss_mb(), threads=threads)
+    return row
+
+
+def worker_threads(workers: int, cpus: int | None = None) -> int | None:
+    """The compute threads each of `workers` worker processes on one machine should use: the cores
+    shared out (at least 1), or None (no limit) for a single worker. A case's numba kernels and Dr.Jit
+    casts each start a thread per core; with every worker doing so, W workers on C cores run W*C
+    threads that preempt one another (docs/campaigns.md, "Running": threads per worker)."""
+    cpus = (os.cpu_count() or 1) if cpus is None else cpus
+    return None if workers <= 1 else max(1, cpus // workers)
+
+
+_DRJIT_THREADS: int | None = None  # a Dr.Jit thread limit still to apply in this worker (limit_threads)
+_RENDERING_STAGES = {"scan", "digicam"}
+
+
+def limit_threads(threads: int | None, drjit: bool = True) -> dict[str, int]:
+    """In a worker: cap numba's and Dr.Jit's thread pools at `threads` (None: leave them). numba reads
+    NUMBA_NUM_THREADS when it is first imported (a spawned worker has not imported it yet; if it has,
+    numba.set_num_threads caps this thread's parallel regions); Dr.Jit's pool is resized now. Outputs do
+    not depend on it: the LIDAR kernels and the receiver noise are thread-count independent (tested) and
+    Dr.Jit computes each ray on its own; docs/campaigns.md states the byte-for-byte check."""
+    if not threads:
+        return {}
+    global _DRJIT_THREADS
+    os.environ["NUMBA_NUM_THREADS"] = str(int(threads))
+    if "numba" in sys.modules:
+        import numba
+
+        numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
+    if not drjit:  # applied by run_case before the first case that renders (no Mitsuba import for others)
+        _DRJIT_THREADS = int(threads)
+        return {"numba": int(threads)}
+    _DRJIT_THREADS = None
+    from hdtsim.render.variant import mitsuba
+
+    mitsuba()  # Dr.Jit only through the variant chooser (it picks libLLVM before drjit is imported)
+    import drjit as dr
+
+    dr.set_thread_count(int(threads))
+    return {"numba": int(os.environ["NUMBA_NUM_THREADS"]), "drjit": int(dr.thread_count())}
+
+
+def init_local_worker(parent_pid: int, threads: int | None) -> None:
+    """The local pool's worker initializer: die with the campaign process, then cap the threads (Dr.Jit's
+    when the first case that renders starts)."""
+    die_with_parent(parent_pid)
+    limit_threads(threads, drjit=False)
+
+
 def run_case(task: dict[str, Any]) -> dict[str, Any]:
     """Run one case into its run directory; never raises (a failure is a row with status 'failed')."""
+    t_wall0, cpu0 = time.time(), time.process_time()
     row = done_row(task)
     if row is not None:
         row["skipped"] = True
@@ -139,6 +233,8 @@ def run_case(task: dict[str, Any]) -> dict[str, Any]:
 
         if _injected_fault(task):
             raise RuntimeError(f"injected failure ({FAULT_ENV})")
+        if _DRJIT_THREADS and (task["stages"] is None or _RENDERING_STAGES & set(task["stages"])):
+            limit_threads(_DRJIT_THREADS)
         sc = Scenario.model_validate(task["config"])
         run_scenario(sc, root, stages=task["stages"], overwrite=True, command=f"campaign case {task['case_id']}")
     except BaseException as exc:  # noqa: BLE001 - a case's failure must not stop the campaign
@@ -153,14 +249,13 @@ def run_case(task: dict[str, Any]) -> dict[str, Any]:
                                                     "pid": os.getpid()})
         except OSError:
             pass
-        return row
+        return _worker_stats(row, t_wall0, cpu0)
     elapsed = time.perf_counter() - t0
     row = _row(task, "ok", elapsed_s=elapsed, metrics=case_metrics(root))
     write_json_atomic(root / "result.json", {k: row[k] for k in ("case_id", "elapsed_s", "metrics")})
     if task["keep"] == "metrics":
         prune(root)
-    row["pid"] = os.getpid()
-    return row
+    return _worker_stats(row, t_wall0, cpu0)
 
 
 def prewarm_target(target_config: dict[str, Any]) -> str:
@@ -176,18 +271,20 @@ def prewarm_target(target_config: dict[str, Any]) -> str:
 # --------------------------------------------------------------------------------------- backends
 
 class LocalBackend:
-    """A pool of `workers` spawned processes; workers=0 runs in this process (debugging)."""
+    """A pool of `workers` spawned processes; workers=0 runs in this process (debugging). `threads`: the
+    compute threads of each worker ('auto': the cores shared out, `worker_threads`; None: no limit)."""
 
     name = "local"
 
-    def __init__(self, workers: int | None = None):
+    def __init__(self, workers: int | None = None, threads: int | str | None = "auto"):
         self.workers = (os.cpu_count() or 1) if workers is None else int(workers)
+        self.threads = worker_threads(self.workers) if threads == "auto" else threads
         self.pool = None
         if self.workers > 0:
             import multiprocessing as mp
 
             self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
-                                            initializer=die_with_parent, initargs=(os.getpid(),))
+                                            initializer=init_local_worker, initargs=(os.getpid(), self.threads))
 
     def map_unordered(self, fn: Callable, items: list[Any]) -> Iterator[tuple[int, Any, BaseException | None]]:
         if self.pool is None:
@@ -217,10 +314,11 @@ class DaskBackend:
 
     name = "dask"
 
-    def __init__(self, address: str, workers: int | None = None):
+    def __init__(self, address: str, workers: int | None = None, threads: int | str | None = "auto"):
         from dask.distributed import Client, LocalCluster
 
         self.cluster = None
+        self.threads = None
         if address == "local":
             n = workers or os.cpu_count() or 1
             self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
@@ -229,6 +327,9 @@ class DaskBackend:
             # a LocalCluster's nannies are this process's children, its workers theirs: all die with it
             self.client.run(die_with_parent, nanny=True)
             self.client.run(die_with_parent)
+            # the workers share this machine's cores (before warm_kernels imports numba on them)
+            self.threads = worker_threads(n) if threads == "auto" else threads
+            self.client.run(limit_threads, self.threads)
         else:
             self.client = Client(address)
         self.workers = len(self.client.scheduler_info().get("workers", {}))
@@ -239,8 +340,8 @@ class DaskBackend:
         check_shared_storage(self.client, out)
 
     def warm_kernels(self) -> dict[str, float]:
-        """Load (or, on a machine whose numba cache is empty, compile once) the LIDAR kernels on every
-        worker before the first case: per worker the seconds it took (docs/campaigns.md)."""
+        """Load (or, on a machine whose numba cache is empty, compile once) every numba kernel of the
+        package on every worker before the first case: per worker the seconds it took (docs/campaigns.md)."""
         return {w: r for w, r in self.client.run(warm_worker_kernels).items()}
 
     def map_unordered(self, fn: Callable, items: list[Any]) -> Iterator[tuple[int, Any, BaseException | None]]:
@@ -309,8 +410,8 @@ def check_shared_storage(client: Any, out: Path) -> None:
 
 
 def warm_worker_kernels() -> float:
-    """On a worker: the LIDAR kernels from the numba cache (compiled once when the machine's cache is
-    empty); the seconds it took."""
+    """On a worker: every numba kernel of the package from the numba cache (compiled once when the
+    machine's cache is empty); the seconds it took."""
     from hdtsim.lidarsim.precompile import precompile
 
     t0 = time.perf_counter()
@@ -318,8 +419,8 @@ def warm_worker_kernels() -> float:
     return time.perf_counter() - t0
 
 
-def make_backend(workers: int | None = None, scheduler: str | None = None):
-    return DaskBackend(scheduler, workers) if scheduler else LocalBackend(workers)
+def make_backend(workers: int | None = None, scheduler: str | None = None, threads: int | str | None = "auto"):
+    return DaskBackend(scheduler, workers, threads) if scheduler else LocalBackend(workers, threads)
 
 
 # --------------------------------------------------------------------------------------- campaign
@@ -336,6 +437,7 @@ class CampaignSummary:
     backend: str = "local"
     workers: int = 0
     worker_warmup_s: dict[str, float] = field(default_factory=dict)  # Dask: per worker, loading the kernels
+    worker_threads: int | None = None  # each worker's numba/Dr.Jit threads (None: not limited)
 
     @property
     def failed(self) -> list[dict[str, Any]]:
@@ -408,13 +510,15 @@ def _lock(out: Path):
 
 def run_campaign(exp: Expansion, out: Path | str, workers: int | None = None, scheduler: str | None = None,
                  progress: Callable[[str, dict[str, Any], CampaignSummary], None] | None = None,
-                 flush_every_s: float = 5.0, prewarm: bool = True, overwrite: bool = False) -> CampaignSummary:
+                 flush_every_s: float = 5.0, prewarm: bool = True, overwrite: bool = False,
+                 threads: int | str | None = "auto") -> CampaignSummary:
     """Run (or resume) every case of an expanded campaign into `out`; returns the summary.
 
     progress(event, row, summary) is called with event 'start' (row = {}), 'skip' (already done),
     'ok' or 'failed' as cases finish. prewarm: build each distinct target into the cache before the
     cases are dispatched (so no two workers build the same one). A DIR that holds another campaign is
-    refused (CampaignMismatch) unless `overwrite`."""
+    refused (CampaignMismatch) unless `overwrite`. threads: each worker's compute threads ('auto': the
+    machine's cores shared out among the local workers, LocalBackend; None: no limit)."""
     out = Path(out)
     (out / "cases").mkdir(parents=True, exist_ok=True)
     lock = _lock(out)
@@ -450,8 +554,9 @@ def run_campaign(exp: Expansion, out: Path | str, workers: int | None = None, sc
             summary.elapsed_s = time.perf_counter() - t_start
             return summary
         stages = exp.campaign.stages
-        backend = make_backend(workers, scheduler)
+        backend = make_backend(workers, scheduler, threads)
         summary.backend, summary.workers = backend.name, backend.workers
+        summary.worker_threads = backend.threads
         if isinstance(backend, DaskBackend):
             try:
                 backend.check_shared_storage(out)
@@ -483,7 +588,8 @@ def run_campaign(exp: Expansion, out: Path | str, workers: int | None = None, sc
                     summary.n_failed += 1
                 events.write(json.dumps({"t": time.time(), "case_id": task["case_id"], "index": task["index"],
                                          "status": row["status"], "elapsed_s": row.get("elapsed_s"),
-                                         "pid": row.get("pid"), "skipped": bool(row.get("skipped"))}) + "\n")
+                                         "pid": row.get("pid"), "skipped": bool(row.get("skipped")),
+                                         **{k: row.get(k) for k in _EVENT_STATS}}) + "\n")
                 events.flush()
                 if progress:
                     progress(row["status"], row, summary)
