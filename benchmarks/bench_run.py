@@ -9,7 +9,8 @@ the timed run is the warm case a campaign worker sees (target cached; numba and 
 are the user's, warm after one run). --repeat N runs the case N times in the same process (the first
 pays the imports, later ones show a worker's steady state); --out keeps the (last) run directory.
 CPU time is the process's (all threads) and its finished children's (the validate stage draws its
-figures in forked workers); on a shared machine state its load with the figures.
+figures in forked workers when two CPUs are idle, else in this process: validation.html.figure_workers);
+on a shared machine state its load with the figures.
 """
 from __future__ import annotations
 
