@@ -71,7 +71,8 @@ def _worker_figures(out: Path) -> dict:
             "median_case_wall_s": _median([e["t_end"] - e["t_start"] for e in ev]),
             "median_run_case_extra_s": _median([e["t_end"] - e["t_start"] - (e["elapsed_s"] or 0) for e in ev]),
             "median_idle_gap_s": _median(gaps), "max_idle_gap_s": max(gaps) if gaps else float("nan"),
-            "max_peak_rss_mb": max((e["peak_rss_mb"] for e in ev), default=float("nan"))}
+            "max_peak_rss_mb": max((e["peak_rss_mb"] for e in ev if e.get("peak_rss_mb") is not None),
+                                   default=float("nan"))}
 
 
 def _timed(file: Path, out: Path, **kw) -> dict:

@@ -452,33 +452,15 @@ def _pipeline_config(run_root: Path, scenario: Optional[str], overrides: Optiona
     package.module:callable`) named by the run's manifest, not by the user (--scenario, --set), is
     refused unless --trust-plugins: processing someone else's run must not run code the user did not
     ask for."""
-    from hdtsim.campaign.scenario import apply_overrides
-    from hdtsim.core.config import format_validation_error
+    from hdtsim.campaign.runner import manifest_pipeline_config
     from hdtsim.core.rundir import RunDir
-    from hdtsim.pipeline.config import PipelineConfig
-    from hdtsim.pipeline.plugins import check_trusted
-    from pydantic import ValidationError
 
     if scenario is not None:
         return load(scenario, overrides).pipeline, "scenario " + scenario
-    run = RunDir(run_root)
-    manifest = run.read_manifest() if run.is_complete() else {}
-    raw = {"pipeline": dict(manifest.get("config", {}).get("pipeline") or {})}
-    source = f"{run_root}/manifest.json" if manifest else "defaults (no manifest.json)"
-    bad = [o for o in overrides or [] if not o.strip().startswith("pipeline.")]
-    if bad:
-        _fail(ConfigError([(b, "without --scenario only pipeline.* fields can be overridden") for b in bad],
-                          source="--set"))
     try:
-        raw = apply_overrides(raw, overrides or [])
-        cfg = PipelineConfig.model_validate(raw["pipeline"])
+        return manifest_pipeline_config(RunDir(run_root), overrides, trust_plugins)
     except ConfigError as exc:
         _fail(exc)
-    except ValidationError as exc:
-        _fail(ConfigError(format_validation_error(exc, prefix="pipeline"), source=source))
-    if not trust_plugins:
-        check_trusted(cfg, [o.split("=", 1)[0].strip() for o in overrides or []], source=str(run.manifest_path))
-    return cfg, source
 
 
 @app.command()

@@ -450,6 +450,37 @@ def _without(manifest: dict[str, Any], dropped: list[str]) -> dict[str, Any]:
     return {**manifest, "extra": {k: v for k, v in (manifest.get("extra") or {}).items() if k not in gone}}
 
 
+def manifest_pipeline_config(run: RunDir, overrides: list[str] | None = None, trust_plugins: bool = False):
+    """(PipelineConfig, source) for processing `run` again: its manifest's resolved pipeline section
+    (the defaults without a manifest) with `pipeline.x=...` overrides applied. A bad value raises
+    ConfigError naming the dotted field; a plug-in (`impl: package.module:callable`) that only the
+    manifest names, not an override, raises PluginError unless `trust_plugins` (processing someone
+    else's run must not run code the user did not ask for). `hdtsim process` and hdtsim.api.process."""
+    from pydantic import ValidationError
+
+    from hdtsim.campaign.scenario import apply_overrides
+    from hdtsim.core.config import ConfigError, format_validation_error
+    from hdtsim.pipeline.config import PipelineConfig
+    from hdtsim.pipeline.plugins import check_trusted
+
+    manifest = run.read_manifest() if run.is_complete() else {}
+    raw = {"pipeline": dict((manifest.get("config") or {}).get("pipeline") or {})}
+    source = str(run.manifest_path) if manifest else "defaults (no manifest.json)"
+    overrides = list(overrides or [])
+    bad = [o for o in overrides if not o.strip().startswith("pipeline.")]
+    if bad:
+        raise ConfigError([(b, "without --scenario only pipeline.* fields can be overridden") for b in bad],
+                          source="--set")
+    raw = apply_overrides(raw, overrides)
+    try:
+        cfg = PipelineConfig.model_validate(raw["pipeline"])
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc, prefix="pipeline"), source=source) from None
+    if not trust_plugins:
+        check_trusted(cfg, [o.split("=", 1)[0].strip() for o in overrides], source=str(run.manifest_path))
+    return cfg, source
+
+
 def process_run_dir(run: RunDir, cfg, source: str, progress: Callable[[str], None] | None = None,
                     command: str | None = None, ticks: Callable[[int, int], None] | None = None) -> RunResult:
     """`hdtsim process RUN`: the chain on RUN's recordings as they are, through the staging directory

@@ -136,20 +136,13 @@ def process(run_dir: "str | Path | Run", pipeline: "PipelineConfig | None" = Non
     """The detection chain on a run's sensors/ (never truth/): products/ rewritten whole through the
     staging directory, the manifest updated (as `hdtsim process`). The pipeline configuration is the
     given one, else the run's manifest's, else the defaults."""
-    from hdtsim.campaign.runner import process_run_dir
+    from hdtsim.campaign.runner import manifest_pipeline_config, process_run_dir
     from hdtsim.core.rundir import RunDir
-    from hdtsim.pipeline.config import PipelineConfig
 
     rd = RunDir(run_dir.path if isinstance(run_dir, Run) else Path(run_dir))
     source = "the caller"
     if pipeline is None:
-        raw = (rd.read_manifest().get("config") or {}).get("pipeline") if rd.is_complete() else None
-        pipeline, source = (PipelineConfig.model_validate(raw), "manifest.json") if raw else (PipelineConfig(),
-                                                                                              "defaults")
-        if not trust_plugins:  # plug-ins that only the run's manifest names are not imported (docs/pipeline.md)
-            from hdtsim.pipeline.plugins import check_trusted
-
-            check_trusted(pipeline, [], source=str(rd.manifest_path))
+        pipeline, source = manifest_pipeline_config(rd, trust_plugins=trust_plugins)
     res = process_run_dir(rd, pipeline, source, command="hdtsim.api.process")
     return res.extra["process_result"]
 

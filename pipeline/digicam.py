@@ -300,12 +300,15 @@ def search_offset(cost, lo_s: float, hi_s: float, grid_points: int, xatol_s: flo
     gc = np.array([cost(float(g)) for g in grid])
     evals = len(grid)
     j = int(np.nanargmin(gc)) if np.isfinite(gc).any() else 0
-    if after_grid is not None:
+    c_j = float(gc[j])
+    if after_grid is not None:  # the cost may have changed: compare Brent's minimum with the same cost
         after_grid(float(grid[j]))
+        c_j = float(cost(float(grid[j])))
+        evals += 1
     a, b = grid[max(j - 1, 0)], grid[min(j + 1, len(grid) - 1)]
     res = minimize_scalar(cost, bounds=(a, b), method="bounded", options={"xatol": xatol_s})
     evals += int(res.nfev)
     dt, c = float(res.x), float(res.fun)
-    if not c <= gc[j]:  # the grid point itself is better (a cost with steps)
-        dt, c = float(grid[j]), float(gc[j])
+    if not c <= c_j:  # the grid point itself is better (a cost with steps)
+        dt, c = float(grid[j]), c_j
     return dt, c, grid, gc, evals

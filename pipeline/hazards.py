@@ -281,12 +281,6 @@ def _trimmed_selection_rows(Hz: np.ndarray, plane: np.ndarray, valid: np.ndarray
     return sel, undecided
 
 
-def _trimmed_selection(Hz: np.ndarray, plane: np.ndarray, valid: np.ndarray, keep_n: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """_trimmed_selection_rows over every row (all arrays (N, m), keep_n (N,))."""
-    return _trimmed_selection_rows(Hz, plane, valid, np.asarray(keep_n, np.int64), np.arange(len(Hz)))
-
-
 @njit(cache=True)
 def _normal_equations_rows(Hz: np.ndarray, sel: np.ndarray, A1: np.ndarray, rows: np.ndarray, w: np.ndarray
                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

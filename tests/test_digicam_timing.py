@@ -148,6 +148,21 @@ def test_search_finds_the_minimum_of_a_scalar_cost():
     assert abs(dt - 0.0123) < 2e-6 and n == len(evals) and len(grid) == 9 and c == pytest.approx(1.0)
 
 
+def test_search_compares_brents_minimum_with_the_cost_after_the_refinement():
+    """after_grid may raise the cost's level (the refined lever arm): Brent's minimum must still win
+    over the grid point, which is compared on the same (refined) cost."""
+    level = [0.0]
+
+    def cost(x):
+        return (x - 0.0123) ** 2 + level[0]
+
+    def after_grid(dt):
+        level[0] = 0.01
+
+    dt, c, *_ = search_offset(cost, -0.0033, 0.0367, 9, 1e-6, after_grid=after_grid)
+    assert abs(dt - 0.0123) < 2e-6 and c == pytest.approx(0.01)
+
+
 def test_config_rejects_an_empty_search_interval():
     with pytest.raises(ValueError, match="search_hi_periods"):
         PipelineConfig.model_validate({"digicam": {"frame_timing": {"search_lo_periods": 0.5,
