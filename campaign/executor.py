@@ -191,11 +191,12 @@ def limit_threads(threads: int | None, drjit: bool = True) -> dict[str, int]:
     if not threads:
         return {}
     global _DRJIT_THREADS
-    os.environ["NUMBA_NUM_THREADS"] = str(int(threads))
-    if "numba" in sys.modules:
-        import numba
+    if "numba" in sys.modules:  # its pool size is fixed now: a changed NUMBA_NUM_THREADS would make
+        import numba            # every later compile in this process fail, so only the regions are capped
 
         numba.set_num_threads(min(int(threads), numba.config.NUMBA_NUM_THREADS))
+    else:
+        os.environ["NUMBA_NUM_THREADS"] = str(int(threads))
     if not drjit:  # applied by run_case before the first case that renders (no Mitsuba import for others)
         _DRJIT_THREADS = int(threads)
         return {"numba": int(threads)}

@@ -38,7 +38,8 @@ if (_root / "core" / "rundir.py").is_file() and (_root / "pyproject.toml").is_fi
 import os as _os
 import sys as _sys
 
-_os.environ.setdefault("NUMBA_CACHE_DIR", str(_Path.home() / ".cache" / "hdtsim" / "numba"))
+if not _os.environ.get("NUMBA_CACHE_DIR"):  # unset or empty (lidarsim._numba.cache_dir reads it the same way)
+    _os.environ["NUMBA_CACHE_DIR"] = str(_Path.home() / ".cache" / "hdtsim" / "numba")
 if "numba" in _sys.modules:  # imported before hdtsim: it has read its config already
     _sys.modules["numba"].config.CACHE_DIR = _os.environ["NUMBA_CACHE_DIR"]
 

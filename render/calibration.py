@@ -158,6 +158,8 @@ def render_board_radiance(cam: CameraModel, cal_cfg, view: BoardView, samples_ax
     # only the pixels that can see the board are cast (about half of a view): the others' rays all
     # miss it and their mean radiance is exactly 0, as a cast would give
     kept = np.flatnonzero(board_pixels(grid, R_bc, o_board, cal_cfg, W, H)) if cull else np.arange(W * H)
+    if not len(kept):  # no pixel sees the board: every ray would miss it
+        return np.zeros((H, W), np.float32)
     N = len(kept) * S
     Fl = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))  # noqa: E731
     idx = dr.arange(mi.UInt32, N)

@@ -101,8 +101,9 @@ def background_dn_table(lam: float, exp_cfg) -> tuple[np.ndarray, np.ndarray]:
     """The exact distribution of the dN of a pixel with mean `lam` electrons (small): Poisson shot
     noise, the full well, Gaussian read noise, gain, black, rounding and clipping. (values, CDF)."""
     key = (lam, exp_cfg.full_well_e, exp_cfg.black_level_dn, exp_cfg.gain_dn_per_e, exp_cfg.read_noise_e)
-    if key in _TABLES:
-        return _TABLES[key]
+    tab = _TABLES.get(key)  # one read: another thread (the digicam's finishing threads) may clear it
+    if tab is not None:
+        return tab
     from scipy.special import ndtr
 
     n = np.arange(int(lam + 12 * math.sqrt(lam) + 40))
@@ -121,10 +122,11 @@ def background_dn_table(lam: float, exp_cfg) -> tuple[np.ndarray, np.ndarray]:
     keep = np.flatnonzero(p > 0)
     vals, p = keep.astype(np.uint8), p[keep]
     cdf = np.cumsum(p)
+    tab = (vals, cdf / cdf[-1])
     if len(_TABLES) > 64:
         _TABLES.clear()
-    _TABLES[key] = (vals, cdf / cdf[-1])
-    return _TABLES[key]
+    _TABLES[key] = tab
+    return tab
 
 
 def _fill_background(out: np.ndarray, vals: np.ndarray, cdf: np.ndarray, rng: np.random.Generator) -> None:

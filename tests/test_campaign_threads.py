@@ -51,3 +51,17 @@ def test_two_workers_with_one_thread_each_write_the_same_files(tmp_path):
                     for c in exp.cases}
     assert files[1] == files[2]
     assert any(k.endswith("lidar.parquet") for k in next(iter(files[1].values())))
+
+
+def test_capping_threads_after_numba_started_keeps_it_compiling():
+    """numba already imported (its pool size read): limit_threads must not change NUMBA_NUM_THREADS,
+    or every later compile in the process fails ('Cannot set NUMBA_NUM_THREADS to a different value')."""
+    import subprocess
+    import sys
+
+    code = ("import numba, numba.np.ufunc.parallel as p; from hdtsim.campaign.executor import limit_threads; "
+            "numba.njit(parallel=True)(lambda n: n)(1); limit_threads(1, drjit=False); "
+            "print(numba.njit(lambda x: x + 1)(1), numba.get_num_threads())")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.split() == ["2", "1"]

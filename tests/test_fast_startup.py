@@ -81,6 +81,24 @@ def test_digicam_hits_do_not_depend_on_the_scene_bsdfs_or_coherence(small):
         np.testing.assert_array_equal(v, ref, err_msg=str(k))
 
 
+def test_a_view_where_no_pixel_sees_the_board_is_black():
+    """The board behind the camera: no pixel is kept by the cull, and the view is all zeros, as the
+    full cast gives (it used to fail in Dr.Jit on an empty wavefront)."""
+    import dataclasses
+
+    dcfg = DigicamConfig()
+    cam = CameraModel.from_config(dcfg.camera).scaled(0.1)
+    v = calibration_views(cam, dcfg.calibration, np.random.default_rng(3))[0]
+    behind = dataclasses.replace(v, t_cam_board_m=-np.asarray(v.t_cam_board_m, float))
+    scene, grid = _board_scene(dcfg.calibration), RayGrid(cam)
+    for n in (1, 3):
+        culled = render_board_radiance(cam, dcfg.calibration, behind, n, scene, grid)
+        full = render_board_radiance(cam, dcfg.calibration, behind, n, scene, grid, cull=False)
+        assert culled.shape == (cam.height_px, cam.width_px) and culled.dtype == np.float32
+        np.testing.assert_array_equal(culled, full)
+        assert not culled.any()
+
+
 def test_calibration_cull_keeps_every_lit_pixel():
     """The culled cast equals the full cast bit for bit, at 1 and 4 sub-rays a pixel (the kernels'
     two summation paths), and the mask drops about half the image of a typical view."""
