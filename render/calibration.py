@@ -14,7 +14,6 @@ adds the survey's errors; `views_document` is sensors/digicam/calibration/views.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import cv2

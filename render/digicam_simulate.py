@@ -2,7 +2,6 @@
 exposure and noise, files (sensors/digicam/, truth/digicam_truth.parquet)."""
 from __future__ import annotations
 
-import math
 import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
@@ -12,7 +11,6 @@ from typing import Any, Callable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from hdtsim.core.digicam_schema import FRAME_NAME
 from hdtsim.core.rundir import RunDir
 from hdtsim.core.scene_model import SceneModel
 from hdtsim.core.seeds import seed_sequence, stream
@@ -129,7 +127,6 @@ def simulate_digicam(run: RunDir, dcfg, target_truth, model: SceneModel, poses: 
 
     ft = frame_times(dcfg, led_t_s, t_range_s, stop_fn, stream(seed, "digicam.timing"))
     F, L = len(ft.t_exposure_start_s), len(lights.ids)
-    cols: dict[str, list] = {}
     t1 = time.perf_counter()
     led_frame, n_sub_all, exr_dir = None, [], dio.digicam_dir(run) / "exr"
     R_mid, t_mid = poses(ft.t_mid_s) if F else (None, np.zeros((0, 3)))

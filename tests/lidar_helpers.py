@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import functools
-import os
 import tempfile
 import types
 from pathlib import Path

@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 from hdtsim.core.rundir import RunDir
 from hdtsim.core.schemas import read_table
 from hdtsim.core.sensors import TRAJECTORY_SCHEMA, read_sled_survey
-from hdtsim.pipeline.config import DigicamReadConfig, PipelineConfig
+from hdtsim.pipeline.config import DigicamReadConfig
 from hdtsim.pipeline.digicam import detect_led, drop_led_centroids, frame_times, interpolate_fixes, led_blob
 from hdtsim.pipeline.io import PRODUCT_ATTITUDE_FRAMES, read_ldm, read_measured_alignment, read_survey, read_trajectory
 
