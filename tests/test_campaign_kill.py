@@ -13,6 +13,7 @@ from pathlib import Path
 import yaml
 
 from hdtsim.campaign.results import read_results
+from hdtsim.core.rundir import PARTIAL_MARKER, PARTIAL_SUFFIX
 
 ROOT = Path(__file__).parent.parent
 # six distinct targets, built by the cases themselves (--no-prewarm): a few seconds each
@@ -37,6 +38,14 @@ def _comparable(rows):
     return [{k: v for k, v in r.items() if k != "elapsed_s" and not k.startswith("timing_s.")} for r in rows]
 
 
+def _complete_manifests(out: Path) -> list[Path]:
+    """The manifests of complete case directories: a case's run is staged in cases/<id>.partial/ and
+    written there manifest last, then renamed; a kill between the two leaves a staging directory with a
+    manifest, which is not a done case (and the resume rightly runs that case again)."""
+    return [p for p in (out / "cases").glob("*/manifest.json")
+            if not p.parent.name.endswith(PARTIAL_SUFFIX) and not (p.parent / PARTIAL_MARKER).exists()]
+
+
 def test_kill_and_resume(tmp_path):
     file = tmp_path / "campaign_kill.yaml"
     file.write_text(yaml.safe_dump(CAMPAIGN))
@@ -47,7 +56,7 @@ def test_kill_and_resume(tmp_path):
     deadline = time.monotonic() + 240
     try:
         while time.monotonic() < deadline:
-            if len(list((out / "cases").glob("*/manifest.json"))) >= 2 or proc.poll() is not None:
+            if len(_complete_manifests(out)) >= 2 or proc.poll() is not None:
                 break
             time.sleep(0.05)
         assert proc.poll() is None, f"the campaign finished before it could be killed:\n{proc.stdout.read().decode()}"
@@ -55,7 +64,7 @@ def test_kill_and_resume(tmp_path):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)  # the campaign process and its workers, as a crash would
         proc.wait(timeout=30)
-    done = {p.parent.name: p.stat().st_mtime_ns for p in (out / "cases").glob("*/manifest.json")}
+    done = {p.parent.name: p.stat().st_mtime_ns for p in _complete_manifests(out)}
     assert 2 <= len(done) < 6
     # an incomplete case directory as a crash leaves it: a partial file, no manifest
     doc = json.loads((out / "campaign.json").read_text())
