@@ -248,6 +248,9 @@ INNER: dict[str, tuple[str, ...]] = {
     "pipeline.strapdown._expm": ("pipeline.strapdown.integrate",),
     "pipeline.strapdown.gravity_mrf": ("pipeline.strapdown.integrate",),
     "pipeline.hazards._kth_smallest": ("pipeline.hazards._trimmed_selection_rows",),
+    "pipeline.hazards._row_normal_equations": ("pipeline.hazards._normal_equations",
+                                               "pipeline.hazards._normal_equations_rows"),
+    "pipeline.attitude._pixel": ("pipeline.attitude._project_candidates", "pipeline.attitude._pixel_residuals"),
     "render.digicam_hits._pixel_of": ("render.digicam_hits.touch_small_pixels", "render.digicam_hits.accumulate_hits"),
     "render.digicam_hits._pixel_weights": ("render.digicam_hits.splat_psf",),
 }

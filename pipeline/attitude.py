@@ -133,6 +133,20 @@ def _match(c_xy: np.ndarray, p_xy: np.ndarray, cand: np.ndarray, gate_px: float 
     return m
 
 
+@njit(cache=True)
+def _pixel(Xc: np.ndarray, i: int, K: np.ndarray, dist: np.ndarray) -> tuple[float, float]:
+    """Pixel (u, v) of camera-frame point Xc[i]: the operations of CameraModel.project_cam and
+    core.lens.distort in their order (_project_candidates and _pixel_residuals)."""
+    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
+    x = Xc[i, 0] / Xc[i, 2]
+    y = Xc[i, 1] / Xc[i, 2]
+    r2 = x * x + y * y
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[1, 1] * yd + K[1, 2]
+
+
 @njit(cache=True, error_model="numpy")
 def _project_candidates(D: np.ndarray, M: np.ndarray, K: np.ndarray, dist: np.ndarray, margin: float,
                         width: float, height: float) -> tuple[np.ndarray, np.ndarray]:
@@ -141,18 +155,10 @@ def _project_candidates(D: np.ndarray, M: np.ndarray, K: np.ndarray, dist: np.nd
     `margin` of the image), each operation as project_cam / core.lens.distort do it (bit-identical)."""
     Xc = D @ M.T
     n = D.shape[0]
-    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
     p = np.empty((n, 2))
     cand = np.empty(n, dtype=np.bool_)
     for i in range(n):
-        x = Xc[i, 0] / Xc[i, 2]
-        y = Xc[i, 1] / Xc[i, 2]
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        u = K[0, 0] * xd + K[0, 1] * yd + K[0, 2]
-        v = K[1, 1] * yd + K[1, 2]
+        u, v = _pixel(Xc, i, K, dist)
         p[i, 0], p[i, 1] = u, v
         cand[i] = (Xc[i, 2] > 0) & (u > -margin) & (u < width + margin) & (v > -margin) & (v < height + margin)
     return p, cand
@@ -178,18 +184,12 @@ def _quat_matrix(q: np.ndarray) -> np.ndarray:
 def _pixel_residuals(Xc: np.ndarray, c: np.ndarray, K: np.ndarray, dist: np.ndarray, tail: float) -> np.ndarray:
     """(project_cam(Xc) - c).ravel() with `tail` appended: the same operations in the same order as
     CameraModel.project_cam and core.lens.distort (bit-identical)."""
-    k1, k2, p1, p2, k3 = dist[0], dist[1], dist[2], dist[3], dist[4]
     n = Xc.shape[0]
     out = np.empty(2 * n + 1)
     for i in range(n):
-        x = Xc[i, 0] / Xc[i, 2]
-        y = Xc[i, 1] / Xc[i, 2]
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        out[2 * i] = K[0, 0] * xd + K[0, 1] * yd + K[0, 2] - c[i, 0]
-        out[2 * i + 1] = K[1, 1] * yd + K[1, 2] - c[i, 1]
+        u, v = _pixel(Xc, i, K, dist)
+        out[2 * i] = u - c[i, 0]
+        out[2 * i + 1] = v - c[i, 1]
     out[2 * n] = tail
     return out
 

@@ -178,29 +178,37 @@ def _normal_equations(Hz: np.ndarray, sel: np.ndarray, A1: np.ndarray) -> tuple[
     selected bins: M = sum_k sel A_k A_k^T and y = sum_k sel Hz_k A_k, summed in k order (the order of
     np.einsum's reduction loop, so y is bit-identical to einsum("...k,ki->...i", sel * Hz, A1); M's
     terms are small multiples of bin_m² and sum exactly in any order). Unselected bins add exactly 0."""
-    N, m = Hz.shape
+    N = Hz.shape[0]
     M = np.empty((N, 3, 3))
     y = np.empty((N, 3))
     for n in range(N):
-        s0 = su = sv = suu = suv = svv = 0.0
-        y0 = y1 = y2 = 0.0
-        for k in range(m):
-            if sel[n, k]:
-                h, u, v = Hz[n, k], A1[k, 1], A1[k, 2]
-                y0 += h * A1[k, 0]
-                y1 += h * u
-                y2 += h * v
-                s0 += A1[k, 0] * A1[k, 0]
-                su += A1[k, 0] * u
-                sv += A1[k, 0] * v
-                suu += u * u
-                suv += u * v
-                svv += v * v
-        M[n, 0, 0], M[n, 0, 1], M[n, 0, 2] = s0, su, sv
-        M[n, 1, 0], M[n, 1, 1], M[n, 1, 2] = su, suu, suv
-        M[n, 2, 0], M[n, 2, 1], M[n, 2, 2] = sv, suv, svv
-        y[n, 0], y[n, 1], y[n, 2] = y0, y1, y2
+        _row_normal_equations(Hz, n, sel, n, A1, M, y, n)
     return M, y
+
+
+@njit(cache=True)
+def _row_normal_equations(Hz: np.ndarray, n: int, sel: np.ndarray, r: int, A1: np.ndarray, M: np.ndarray,
+                          y: np.ndarray, i: int) -> None:
+    """The normal equations of row n of Hz over the bins sel[r] selects, summed in k order, into M[i]
+    and y[i] (_normal_equations and _normal_equations_rows)."""
+    s0 = su = sv = suu = suv = svv = 0.0
+    y0 = y1 = y2 = 0.0
+    for k in range(Hz.shape[1]):
+        if sel[r, k]:
+            h, u, v = Hz[n, k], A1[k, 1], A1[k, 2]
+            y0 += h * A1[k, 0]
+            y1 += h * u
+            y2 += h * v
+            s0 += A1[k, 0] * A1[k, 0]
+            su += A1[k, 0] * u
+            sv += A1[k, 0] * v
+            suu += u * u
+            suv += u * v
+            svv += v * v
+    M[i, 0, 0], M[i, 0, 1], M[i, 0, 2] = s0, su, sv
+    M[i, 1, 0], M[i, 1, 1], M[i, 1, 2] = su, suu, suv
+    M[i, 2, 0], M[i, 2, 1], M[i, 2, 2] = sv, suv, svv
+    y[i, 0], y[i, 1], y[i, 2] = y0, y1, y2
 
 
 @njit(cache=True)
@@ -294,27 +302,11 @@ def _normal_equations_rows(Hz: np.ndarray, sel: np.ndarray, A1: np.ndarray, rows
     y = np.empty((R, 3))
     for r in range(R):
         n = rows[r]
-        s0 = su = sv = suu = suv = svv = 0.0
-        y0 = y1 = y2 = 0.0
+        _row_normal_equations(Hz, n, sel, r, A1, M, y, r)
         for k in range(m):
-            if sel[r, k]:
-                h, u, v = Hz[n, k], A1[k, 1], A1[k, 2]
-                y0 += h * A1[k, 0]
-                y1 += h * u
-                y2 += h * v
-                s0 += A1[k, 0] * A1[k, 0]
-                su += A1[k, 0] * u
-                sv += A1[k, 0] * v
-                suu += u * u
-                suv += u * v
-                svv += v * v
             if sel[r, k] != w[n, k]:
                 changed[r] = True
                 w[n, k] = sel[r, k]
-        M[r, 0, 0], M[r, 0, 1], M[r, 0, 2] = s0, su, sv
-        M[r, 1, 0], M[r, 1, 1], M[r, 1, 2] = su, suu, suv
-        M[r, 2, 0], M[r, 2, 1], M[r, 2, 2] = sv, suv, svv
-        y[r, 0], y[r, 1], y[r, 2] = y0, y1, y2
     return M, y, changed
 
 
