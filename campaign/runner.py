@@ -233,11 +233,6 @@ def _stage_inputs_of(stage: str) -> tuple[tuple[str, ...], bool]:
     raise KeyError(stage)
 
 
-def _stage_inputs() -> dict[str, tuple[tuple[str, ...], bool]]:
-    """Every stage's (patterns, exact) (imports the chain and the validation stage)."""
-    return {name: _stage_inputs_of(name) for name in stage_names()}
-
-
 # manifest `extra` keys each stage writes (dropped with a stale stage)
 STAGE_EXTRA = {"target": ("target_key", "target_cached"), "simulate": ("sled_facts", "sled_events_s"),
                "scan": ("lidar",), "digicam": ("digicam",), "process": ("process",), "validate": ("validation",)}

@@ -171,8 +171,9 @@ def test_a_scan_record_imports_neither_pandas_nor_the_chain_nor_matplotlib(tmp_p
         "    stage_record(run, st)\n"
         "bad = [m for m in ('pandas', 'matplotlib', 'hdtsim.validation.stage', 'hdtsim.pipeline.process') if m in sys.modules]\n"
         "print('IMPORTED', bad)\n"
-        "from hdtsim.campaign.runner import _stage_inputs\n"
-        "assert set(_stage_inputs()) == {'target', 'simulate', 'scan', 'digicam', 'process', 'validate'}\n")
+        "from hdtsim.campaign.runner import _stage_inputs_of, stage_names\n"
+        "assert {n: _stage_inputs_of(n) for n in stage_names()}.keys() == "
+        "{'target', 'simulate', 'scan', 'digicam', 'process', 'validate'}\n")
     env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert res.returncode == 0, res.stderr
