@@ -151,6 +151,13 @@ class LidarConfig(StrictModel):
     hemisphere_mode: Literal["analytic", "mesh"] = "analytic"
     noise: bool = True  # False: no mirror, encoder, range or waveform noise, no receiver walk or quantisation (exact instrument)
     frames_per_batch: Annotated[int, Field(ge=1, le=64)] = 4  # frames per ray_intersect call
+    # ... and at most this many sub-rays (pulses x beam.n_subrays) per call: a larger group of frames is
+    # cut into consecutive batches (a frame may be split; its noise draws are the same), so a scan's
+    # memory is bounded by this, not by the raster (~100 B a sub-ray in flight, docs/lidar.md). The
+    # default (2^19, ~50 MB) holds the default raster's 4 frames x 5000 pulses x 19 sub-rays whole.
+    # From 2^14 (above beam.n_subrays' 10 000: a batch always holds a whole pulse) to 2^30 (Dr.Jit
+    # indexes a wavefront with 32-bit integers).
+    max_subrays_per_batch: Annotated[int, Field(ge=2 ** 14, le=2 ** 30)] = 2 ** 19
     coherent: bool = True  # ray_intersect_preliminary(coherent=...): same hits, about 2x faster here
     target_min_returns: Annotated[int, Field(ge=1, le=10**7)] = 50  # a frame "sees the target" with this many
     # opt-in full-waveform output: sensors/lidar_waveforms.parquet (each pulse's sampled receive waveform,

@@ -1,5 +1,6 @@
 """The scanning LIDAR over a pose history: pattern -> per-pulse pose -> sub-rays -> one batched cast
-per `frames_per_batch` frames -> lidar equation -> waveforms -> echoes -> recorded returns and truth.
+per batch (`frames_per_batch` frames, cut to at most `max_subrays_per_batch` sub-rays) -> lidar
+equation -> waveforms -> echoes -> recorded returns and truth.
 
 No per-pulse or per-sub-ray Python loop: every step works on whole arrays of a batch; the only
 loops are over batches and over the frames of a batch (for their noise streams).
@@ -63,9 +64,31 @@ def _cat(chunks: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     return {k: np.concatenate([c[k] for c in chunks]) for k in chunks[0]}
 
 
-def _angle_noise(cfg: LidarConfig, pulses: ScanPulses, seed: int):
+class _FrameStreams:
+    """The per-frame noise streams of a scan ("lidarsim.<name>.<frame>"), each kept open from the
+    frame's first batch to its last: a frame split across batches continues its stream where the
+    previous batch stopped, so every draw is the one drawing the whole frame at once would give
+    (numpy's Generator fills normal draws one after the other: n1 then n2 draws == n1 + n2 draws)."""
+
+    def __init__(self, seed: int, name: str):
+        self.seed, self.name = seed, name
+        self._open: dict[int, np.random.Generator] = {}
+
+    def normal(self, frame: int, sigma: float, size) -> np.ndarray:
+        g = self._open.get(frame)
+        if g is None:
+            g = self._open[frame] = stream(self.seed, f"lidarsim.{self.name}.{frame}")
+        return g.normal(0.0, sigma, size)
+
+    def close_before(self, frame: int) -> None:
+        """Forget the streams of frames before `frame` (frames ascend: they are done)."""
+        for f in [f for f in self._open if f < frame]:
+            del self._open[f]
+
+
+def _angle_noise(cfg: LidarConfig, pulses: ScanPulses, mirror: _FrameStreams, encoder: _FrameStreams):
     """Mirror jitter and encoder noise per pulse, drawn per frame from named streams (so the draws of
-    a frame do not depend on the batching)."""
+    a frame do not depend on the batching, nor on a frame being split across batches)."""
     P = len(pulses)
     jit = np.zeros((P, 2))
     enc = np.zeros((P, 2))
@@ -76,22 +99,47 @@ def _angle_noise(cfg: LidarConfig, pulses: ScanPulses, seed: int):
     sj, se = cfg.scan.mirror_jitter_urad * 1e-6, cfg.scan.encoder_noise_urad * 1e-6
     for f, lo, hi in zip(frames, bounds[:-1], bounds[1:]):
         n = hi - lo
-        jit[lo:hi] = stream(seed, f"lidarsim.mirror.{int(f)}").normal(0.0, 1.0, (n, 2)) * sj
-        enc[lo:hi] = stream(seed, f"lidarsim.encoder.{int(f)}").normal(0.0, 1.0, (n, 2)) * se
+        jit[lo:hi] = mirror.normal(int(f), 1.0, (n, 2)) * sj
+        enc[lo:hi] = encoder.normal(int(f), 1.0, (n, 2)) * se
     return jit, enc
 
 
-def _range_noise(cfg: LidarConfig, frame_of_return: np.ndarray, frames: np.ndarray, seed: int) -> np.ndarray:
+def _range_noise(cfg: LidarConfig, frame_of_return: np.ndarray, frames: np.ndarray, streams: _FrameStreams) -> np.ndarray:
     """Timing jitter of each recorded return, drawn per frame from its own stream in the order of the
-    frame's returns (frames are whole within a batch, so the draws do not depend on the batching)."""
+    frame's returns (a frame split across batches continues its stream, so the draws do not depend on
+    the batching)."""
     out = np.zeros(len(frame_of_return))
     if not cfg.noise or cfg.waveform.range_noise_m <= 0 or len(out) == 0:
         return out
     bounds = np.searchsorted(frame_of_return, np.append(frames, frames[-1] + 1))
     for f, lo, hi in zip(frames, bounds[:-1], bounds[1:]):
         if hi > lo:
-            out[lo:hi] = stream(seed, f"lidarsim.range.{int(f)}").normal(0.0, cfg.waveform.range_noise_m, hi - lo)
+            out[lo:hi] = streams.normal(int(f), cfg.waveform.range_noise_m, hi - lo)
     return out
+
+
+def batch_bounds(frame: np.ndarray, frames_per_batch: int, max_pulses: int) -> list[tuple[int, int, int]]:
+    """The batches of a scan as (lo, hi, frames_done) pulse-index ranges [lo, hi): groups of
+    `frames_per_batch` whole frames (`frame` ascending, each frame contiguous), each group cut into
+    consecutive pieces of at most `max_pulses` pulses (a frame larger than that is split across
+    batches); frames_done = the frames complete once the batch is done (the progress count)."""
+    frames, starts = np.unique(frame, return_index=True)
+    ends = np.append(starts[1:], len(frame))
+    out = []
+    for b0 in range(0, len(frames), frames_per_batch):
+        lo, hi = int(starts[b0]), int(ends[min(b0 + frames_per_batch, len(frames)) - 1])
+        for c0 in range(lo, hi, max_pulses):
+            c1 = min(c0 + max_pulses, hi)
+            out.append((c0, c1, int(np.searchsorted(ends, c1, side="right"))))
+    return out
+
+
+def pulses_per_batch(cfg: LidarConfig, n_subrays: int) -> int:
+    """At most cfg.max_subrays_per_batch sub-rays a batch, in whole pulses: a multiple of 16 pulses
+    when that is at least 16 (so a split batch starts on a 16-ray packet boundary of the coherent
+    traversal, as the unsplit batch's rays are packed), at least one pulse."""
+    p = max(1, cfg.max_subrays_per_batch // max(1, n_subrays))
+    return p - p % 16 if p >= 16 else p
 
 
 def chain_constants(cfg: LidarConfig, geometry: SceneGeometry, layout: BeamLayout,
@@ -119,7 +167,8 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
                   ticks: Callable[[int, int], None] | None = None, waveform_sink=None) -> LidarRecord:
     """Simulate every pulse of `pulses` (sorted by time, whole frames contiguous).
 
-    Per batch of `frames_per_batch` frames: the pose of every pulse (compiled spline), its beam axes
+    Per batch (`frames_per_batch` frames, cut into pieces of at most `max_subrays_per_batch`
+    sub-rays: `batch_bounds`; a split frame's noise draws are those of the whole frame): the pose of every pulse (compiled spline), its beam axes
     in the MRF, one Mitsuba traversal of all sub-rays (expanded from the per-pulse beams inside the
     kernel), then lidarsim._fused.pulse_chain: per pulse the float64 refinement, lidar equation,
     waveform with counter-based receiver noise, detection and truth; numpy only selects the returns
@@ -147,21 +196,22 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
     cap_e = max(4, wcfg.max_returns)
     if len(pulses) > 1 and np.any(np.diff(pulses.frame) < 0):
         raise ValueError("pulses: frame numbers must ascend (pulses sorted by time, each frame contiguous)")
-    frames = np.unique(pulses.frame)
     out_r, out_t, out_rt, out_pt = [], [], [], []
     timing = {"pose_s": 0.0, "cast_s": 0.0, "trace_s": 0.0, "waveform_s": 0.0, "other_s": 0.0}
     n_sub = 0
     n_ret = 0
-    for b0 in range(0, len(frames), cfg.frames_per_batch):
-        fb = frames[b0:b0 + cfg.frames_per_batch]
-        lo, hi = np.searchsorted(pulses.frame, [fb[0], fb[-1] + 1])  # frames ascend, each contiguous
-        if hi <= lo:
-            continue
+    batches = batch_bounds(pulses.frame, cfg.frames_per_batch, pulses_per_batch(cfg, N))
+    n_frames = len(np.unique(pulses.frame))
+    mirror, encoder, ranging = (_FrameStreams(seed, n) for n in ("mirror", "encoder", "range"))
+    for lo, hi, frames_done in batches:
         sel = slice(lo, hi)
         t0 = time.perf_counter()
         pb = pulses.take(sel)
         P = hi - lo
-        jit, enc = _angle_noise(cfg, pb, seed)  # per frame streams: the same draws as for the whole scan
+        fb = np.unique(pb.frame)
+        for st in (mirror, encoder, ranging):
+            st.close_before(int(fb[0]))
+        jit, enc = _angle_noise(cfg, pb, mirror, encoder)  # per frame streams: the same draws as for the whole scan
         az = pb.az_cmd_rad + jit[:, 0]
         el = pb.el_cmd_rad + jit[:, 1]
         fast_pose = getattr(pose_fn, "arrays", None)
@@ -211,7 +261,7 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
         ech = Echoes(row=np.nonzero(valid)[0], range_m=e_rng[valid], amplitude_w=e_amp[valid])
         ret = select_returns(ech, wcfg)
         rows = ret.row
-        r_meas = ech.range_m[ret.echo] + _range_noise(cfg, pb.frame[rows], fb, seed)
+        r_meas = ech.range_m[ret.echo] + _range_noise(cfg, pb.frame[rows], fb, ranging)
         if cfg.noise:  # the range counter's least count (after its timing jitter)
             r_meas = quantise_range(r_meas, cfg.receiver.range_resolution_m)
         az_e = az[rows] + enc[rows, 0]
@@ -264,7 +314,7 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
         timing["other_s"] += t4 - t3
         n_sub += P * N
         if ticks is not None:
-            ticks(min(b0 + cfg.frames_per_batch, len(frames)), len(frames))
+            ticks(frames_done, n_frames)
     stats = {"n_pulses": int(len(pulses)), "n_subrays": int(n_sub), "n_subrays_per_pulse": N, **timing}
     rec = LidarRecord(returns=_cat(out_r), truth=_cat(out_t), returns_truth=_cat(out_rt), parts_truth=_cat(out_pt),
                       layout=layout, stats=stats)

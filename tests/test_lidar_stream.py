@@ -1,5 +1,6 @@
 """The LIDAR tables written while the scan runs (lidarsim.io.LidarTableWriter): the same bytes as
-writing the whole record at the end, the same values whatever the row-group size, and a peak RSS
+writing the whole record at the end, the same values whatever the row-group size; batches bounded by
+a sub-ray budget (frames split across batches) with every value of the unsplit scan; and a peak RSS
 that does not grow with the pulse count."""
 import hashlib
 import json
@@ -65,6 +66,72 @@ def test_aborted_writer_leaves_no_files(tmp_path):
     w = LidarTableWriter(run)
     w.abort(RuntimeError("scan failed"))
     assert not [p for p in run.root.rglob("*.parquet")] and not [p for p in run.root.rglob("*.tmp")]
+
+
+def test_batch_bounds_cover_the_scan_in_pieces_of_at_most_the_budget():
+    from hdtsim.lidarsim.scan import batch_bounds
+
+    frame = np.repeat(np.arange(5, 10), [7, 3, 12, 1, 9])  # 5 frames of 7, 3, 12, 1, 9 pulses
+    for fpb in (1, 2, 4, 64):
+        for cap in (1, 2, 5, 8, 100):
+            b = batch_bounds(frame, fpb, cap)
+            assert b[0][0] == 0 and b[-1][1] == len(frame)
+            assert all(hi0 == lo1 for (_, hi0, _), (lo1, _, _) in zip(b, b[1:]))  # consecutive, no gap
+            assert all(0 < hi - lo <= cap for lo, hi, _ in b)
+            for lo, hi, _ in b:  # never more than fpb frames a batch
+                assert len(np.unique(frame[lo:hi])) <= fpb
+            done = [d for _, _, d in b]
+            assert done == sorted(done) and done[-1] == 5
+            for lo, hi, d in b:  # the frames complete once the batch is done
+                assert d == len(np.unique(frame[:hi])) - (hi < len(frame) and frame[hi] == frame[hi - 1])
+    assert batch_bounds(frame, 2, 10 ** 6) == [(0, 10, 2), (10, 23, 4), (23, 32, 5)]  # whole frames
+    assert batch_bounds(np.zeros(0, np.int32), 4, 10) == []
+
+
+def test_pulses_per_batch_is_the_budget_in_packets_of_16_pulses():
+    from hdtsim.lidarsim.config import LidarConfig
+    from hdtsim.lidarsim.scan import pulses_per_batch
+
+    cfg = LidarConfig(max_subrays_per_batch=2 ** 19)
+    assert pulses_per_batch(cfg, 19) == 27584 and 27584 * 19 <= 2 ** 19 < 27600 * 19
+    assert pulses_per_batch(cfg, 1) == 2 ** 19
+    assert 4 * 5000 * 19 <= pulses_per_batch(cfg, 19) * 19  # the default raster's batch stays whole
+    small = LidarConfig(max_subrays_per_batch=2 ** 14, beam={"n_subrays": 9919, "divergence_mrad": 2.0})
+    assert pulses_per_batch(small, 9919) == 1  # at least one whole pulse
+    with pytest.raises(Exception, match="max_subrays_per_batch"):
+        LidarConfig(max_subrays_per_batch=1000)
+
+
+@pytest.mark.parametrize("raster, frames, fpb", [((60, 20), 3, 3), ((100, 100), 2, 1)])
+def test_frames_split_across_batches_give_the_same_record(raster, frames, fpb):
+    """A sub-ray budget below a batch's frames (frames cut into 2 and 5 pieces) changes no value of
+    any table: the mirror, encoder and range noise streams are per frame and continue across the
+    pieces; the receiver noise is keyed by pulse."""
+    from hdtsim.lidarsim.config import LidarConfig
+    from hdtsim.lidarsim.pattern import scan_pulses
+    from hdtsim.lidarsim.scan import batch_bounds, pulses_per_batch, simulate_scan
+
+    ns, nl = raster
+    geom = small_geometry("analytic")
+    base = {"noise": True, "beam": {"divergence_mrad": 2.0, "n_subrays": 7}, "frames_per_batch": fpb,
+            "scan": {"samples_per_line": ns, "lines_per_frame": nl, "line_period_s": ns / 8000}}
+    whole = LidarConfig.model_validate({**base, "max_subrays_per_batch": 2 ** 30})
+    split = LidarConfig.model_validate({**base, "max_subrays_per_batch": 2 ** 14})
+    fn = static_pose_fn([0.0, 1.5, 0.0])
+    pulses = scan_pulses(whole.scan, 0.0, frames * nl * ns / 8000 - 1e-6)
+    cuts = batch_bounds(pulses.frame, fpb, pulses_per_batch(split, 7))
+    assert len(cuts) > len(batch_bounds(pulses.frame, fpb, pulses_per_batch(whole, 7)))
+    assert any(len(np.unique(pulses.frame[lo:hi])) > 1 or hi - lo < ns * nl for lo, hi, _ in cuts)
+    ticks = []
+    a = simulate_scan(whole, geom, pulses, fn, seed=11)
+    b = simulate_scan(split, geom, pulses, fn, seed=11, ticks=lambda d, n: ticks.append((d, n)))
+    assert ticks[-1] == (frames, frames) and len(ticks) == len(cuts)
+    assert a.stats["n_returns"] == b.stats["n_returns"] > 100
+    for name in ("returns", "truth", "returns_truth", "parts_truth"):
+        ta, tb = getattr(a, name), getattr(b, name)
+        assert ta.keys() == tb.keys()
+        for k in ta:
+            assert ta[k].dtype == tb[k].dtype and np.array_equal(ta[k], tb[k], equal_nan=True), (name, k)
 
 
 _CHILD = """
