@@ -103,6 +103,7 @@ class _StreamedTable:
         if not self._pending:
             return
         data = {k: np.concatenate([c[k] for c in self._pending]) for k in self._pending[0]}
+        self._pending = []  # the chunks go before the row group is encoded: their rows are in `data`
         n = self._n_pending
         full = n if final else (n // self.rows) * self.rows
         if full:

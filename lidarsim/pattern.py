@@ -38,6 +38,13 @@ class ScanPulses:
         return ScanPulses(*(getattr(self, f)[idx] for f in
                             ("pulse", "t", "frame", "line", "sample", "az_cmd_rad", "el_cmd_rad")))
 
+    def frame_starts(self) -> tuple[np.ndarray, np.ndarray]:
+        """(frames, index of each frame's first pulse); ValueError unless the frames ascend, each
+        contiguous (pulses sorted by time)."""
+        if len(self.frame) > 1 and np.any(np.diff(self.frame) < 0):
+            raise ValueError("pulses: frame numbers must ascend (pulses sorted by time, each frame contiguous)")
+        return np.unique(self.frame, return_index=True)
+
 
 def slots(cfg: ScanConfig) -> tuple[int, int]:
     per_line = int(round(cfg.line_period_s * cfg.prf_hz))
@@ -76,3 +83,65 @@ def scan_pulses(cfg: ScanConfig, t_start_s: float, t_stop_s: float) -> ScanPulse
     pulse = (f.astype(np.int64) * nl + l) * ns + s
     return ScanPulses(pulse=pulse, t=t, frame=f.astype(np.int32), line=l.astype(np.int32),
                       sample=s.astype(np.int32), az_cmd_rad=az, el_cmd_rad=el)
+
+
+@dataclass(frozen=True)
+class PulseSchedule:
+    """The pulses of `scan_pulses(cfg, t_start_s, t_stop_s)` without holding them (44 B a pulse):
+    `take(slice(lo, hi))` builds pulses [lo, hi) with the same expressions, element by element, so
+    every value is scan_pulses' (tests/test_lidar_stream.py); `frame_starts()` as ScanPulses'. A scan
+    then holds one batch of its schedule at a time."""
+
+    cfg: ScanConfig
+    t_start_s: float
+    n: int  # pulses kept: those fired before t_stop_s (a prefix of the raster order)
+    n_frames: int  # frames with at least one kept pulse
+
+    def __len__(self) -> int:
+        return self.n
+
+    def frame_starts(self) -> tuple[np.ndarray, np.ndarray]:
+        per = self.cfg.samples_per_line * self.cfg.lines_per_frame
+        f = np.arange(self.n_frames, dtype=np.int32)
+        return f, f.astype(np.int64) * per
+
+    def take(self, idx: slice) -> ScanPulses:
+        lo, hi, step = idx.indices(self.n)
+        if step != 1:
+            raise ValueError("a pulse schedule is taken in consecutive ranges")
+        return _raster_pulses(self.cfg, self.t_start_s, np.arange(lo, max(lo, hi), dtype=np.int64))
+
+
+def _raster_pulses(cfg: ScanConfig, t_start_s: float, i: np.ndarray) -> ScanPulses:
+    """Pulses number i (raster order, frame by frame, line by line, sample by sample) as scan_pulses
+    computes them: the same int64 slot, time, angles and pulse number (= i)."""
+    per_line, per_frame = slots(cfg)
+    ns, nl = cfg.samples_per_line, cfg.lines_per_frame
+    f = i // (nl * ns)
+    r = i - f * (nl * ns)
+    l = r // ns
+    s = r - l * ns
+    slot = f * per_frame + l * per_line + s
+    t = t_start_s + slot / cfg.prf_hz
+    az, el = commanded_angles(cfg, l, s)
+    pulse = (f * nl + l) * ns + s
+    return ScanPulses(pulse=pulse, t=t, frame=f.astype(np.int32), line=l.astype(np.int32),
+                      sample=s.astype(np.int32), az_cmd_rad=az, el_cmd_rad=el)
+
+
+def pulse_schedule(cfg: ScanConfig, t_start_s: float, t_stop_s: float) -> PulseSchedule:
+    """scan_pulses' pulses as a schedule. The kept pulses (t < t_stop_s) are a prefix of the raster
+    order (t is non-decreasing in it, in floating point too), so only the last frame's times are
+    evaluated (and the one before, should rounding leave the last frame empty)."""
+    per_line, per_frame = slots(cfg)
+    ppf = cfg.samples_per_line * cfg.lines_per_frame
+    span = max(t_stop_s - t_start_s, 0.0)
+    n_frames = int(np.ceil(span * cfg.prf_hz / per_frame)) if span > 0 else 0
+    n = 0
+    for f in range(n_frames - 1, -1, -1):
+        t = _raster_pulses(cfg, t_start_s, np.arange(f * ppf, (f + 1) * ppf, dtype=np.int64)).t
+        kept = int(np.count_nonzero(t < t_stop_s))
+        if kept:  # the last frame with a kept pulse: every pulse before these is kept
+            n = f * ppf + kept
+            break
+    return PulseSchedule(cfg, float(t_start_s), n, -(-n // ppf) if ppf else 0)

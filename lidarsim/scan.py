@@ -18,7 +18,7 @@ from hdtsim.lidarsim._tables import ChainConstants, PulseBatch
 from hdtsim.lidarsim.beam import BeamLayout, beam_layout, direction_l
 from hdtsim.lidarsim.cast import SceneGeometry
 from hdtsim.lidarsim.config import LidarConfig
-from hdtsim.lidarsim.pattern import ScanPulses
+from hdtsim.lidarsim.pattern import PulseSchedule, ScanPulses
 from hdtsim.lidarsim.waveform import Echoes, quantise_range, select_returns
 
 if TYPE_CHECKING:  # scipy's Rotation (core.frames) and numba load with the first scan, not at import
@@ -118,16 +118,18 @@ def _range_noise(cfg: LidarConfig, frame_of_return: np.ndarray, frames: np.ndarr
     return out
 
 
-def batch_bounds(frame: np.ndarray, frames_per_batch: int, max_pulses: int) -> list[tuple[int, int, int]]:
+def batch_bounds(frame_first: np.ndarray, n_pulses: int, frames_per_batch: int,
+                 max_pulses: int) -> list[tuple[int, int, int]]:
     """The batches of a scan as (lo, hi, frames_done) pulse-index ranges [lo, hi): groups of
-    `frames_per_batch` whole frames (`frame` ascending, each frame contiguous), each group cut into
-    consecutive pieces of at most `max_pulses` pulses (a frame larger than that is split across
-    batches); frames_done = the frames complete once the batch is done (the progress count)."""
-    frames, starts = np.unique(frame, return_index=True)
-    ends = np.append(starts[1:], len(frame))
+    `frames_per_batch` whole frames (frame k's pulses are [frame_first[k], frame_first[k + 1]), the
+    last ends at n_pulses), each group cut into consecutive pieces of at most `max_pulses` pulses (a
+    frame larger than that is split across batches); frames_done = the frames complete once the
+    batch is done (the progress count)."""
+    starts = np.asarray(frame_first, np.int64)
+    ends = np.append(starts[1:], n_pulses)
     out = []
-    for b0 in range(0, len(frames), frames_per_batch):
-        lo, hi = int(starts[b0]), int(ends[min(b0 + frames_per_batch, len(frames)) - 1])
+    for b0 in range(0, len(starts), frames_per_batch):
+        lo, hi = int(starts[b0]), int(ends[min(b0 + frames_per_batch, len(starts)) - 1])
         for c0 in range(lo, hi, max_pulses):
             c1 = min(c0 + max_pulses, hi)
             out.append((c0, c1, int(np.searchsorted(ends, c1, side="right"))))
@@ -162,10 +164,12 @@ Sink = Callable[[dict, dict, dict, dict], None]  # (returns, truth, returns_trut
 WAVEFORM_CAP = 256
 
 
-def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses, pose_fn: PoseFn,
+def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses | PulseSchedule, pose_fn: PoseFn,
                   seed: int, sink: Sink | None = None,
                   ticks: Callable[[int, int], None] | None = None, waveform_sink=None) -> LidarRecord:
-    """Simulate every pulse of `pulses` (sorted by time, whole frames contiguous).
+    """Simulate every pulse of `pulses` (sorted by time, whole frames contiguous): a ScanPulses, or a
+    PulseSchedule that builds each batch's pulses when it is cast (the scan then holds no per-pulse
+    array longer than a batch).
 
     Per batch (`frames_per_batch` frames, cut into pieces of at most `max_subrays_per_batch`
     sub-rays: `batch_bounds`; a split frame's noise draws are those of the whole frame): the pose of every pulse (compiled spline), its beam axes
@@ -194,14 +198,13 @@ def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses,
     off = consts.beam.offsets
     origin = np.asarray(geometry.bundle.origin_mrf_m, float)
     cap_e = max(4, wcfg.max_returns)
-    if len(pulses) > 1 and np.any(np.diff(pulses.frame) < 0):
-        raise ValueError("pulses: frame numbers must ascend (pulses sorted by time, each frame contiguous)")
+    frame_ids, frame_first = pulses.frame_starts()  # ValueError unless the frames ascend
     out_r, out_t, out_rt, out_pt = [], [], [], []
     timing = {"pose_s": 0.0, "cast_s": 0.0, "trace_s": 0.0, "waveform_s": 0.0, "other_s": 0.0}
     n_sub = 0
     n_ret = 0
-    batches = batch_bounds(pulses.frame, cfg.frames_per_batch, pulses_per_batch(cfg, N))
-    n_frames = len(np.unique(pulses.frame))
+    batches = batch_bounds(frame_first, len(pulses), cfg.frames_per_batch, pulses_per_batch(cfg, N))
+    n_frames = len(frame_ids)
     mirror, encoder, ranging = (_FrameStreams(seed, n) for n in ("mirror", "encoder", "range"))
     for lo, hi, frames_done in batches:
         sel = slice(lo, hi)

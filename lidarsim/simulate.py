@@ -16,7 +16,7 @@ from hdtsim.core.rundir import RunDir
 from hdtsim.core.scene_model import SceneModel
 from hdtsim.lidarsim.cast import SceneGeometry
 from hdtsim.lidarsim.config import LidarConfig
-from hdtsim.lidarsim.pattern import frame_period_s, scan_pulses
+from hdtsim.lidarsim.pattern import frame_period_s, pulse_schedule
 from hdtsim.lidarsim.scan import LidarRecord, PoseFn, scans_of_target, simulate_scan
 
 
@@ -167,7 +167,7 @@ def simulate_lidar(cfg: LidarConfig, geometry: SceneGeometry, traj, alignment, s
     secs: dict[str, float] = {}
     t0 = time.perf_counter()
     w0, w1 = scan_window(cfg, traj)
-    pulses = scan_pulses(cfg.scan, w0, w1)
+    pulses = pulse_schedule(cfg.scan, w0, w1)  # each batch's pulses built when it is cast
     pose_fn = lidar_pose_fn(traj, alignment)
     counter = _TargetCounter(geometry.bundle.part_kind, sink)
     rec = simulate_scan(cfg, geometry, pulses, pose_fn, seed, sink=counter if sink is not None else None, ticks=ticks,

@@ -72,9 +72,10 @@ def test_batch_bounds_cover_the_scan_in_pieces_of_at_most_the_budget():
     from hdtsim.lidarsim.scan import batch_bounds
 
     frame = np.repeat(np.arange(5, 10), [7, 3, 12, 1, 9])  # 5 frames of 7, 3, 12, 1, 9 pulses
+    first = np.unique(frame, return_index=True)[1]
     for fpb in (1, 2, 4, 64):
         for cap in (1, 2, 5, 8, 100):
-            b = batch_bounds(frame, fpb, cap)
+            b = batch_bounds(first, len(frame), fpb, cap)
             assert b[0][0] == 0 and b[-1][1] == len(frame)
             assert all(hi0 == lo1 for (_, hi0, _), (lo1, _, _) in zip(b, b[1:]))  # consecutive, no gap
             assert all(0 < hi - lo <= cap for lo, hi, _ in b)
@@ -84,8 +85,34 @@ def test_batch_bounds_cover_the_scan_in_pieces_of_at_most_the_budget():
             assert done == sorted(done) and done[-1] == 5
             for lo, hi, d in b:  # the frames complete once the batch is done
                 assert d == len(np.unique(frame[:hi])) - (hi < len(frame) and frame[hi] == frame[hi - 1])
-    assert batch_bounds(frame, 2, 10 ** 6) == [(0, 10, 2), (10, 23, 4), (23, 32, 5)]  # whole frames
-    assert batch_bounds(np.zeros(0, np.int32), 4, 10) == []
+    assert batch_bounds(first, len(frame), 2, 10 ** 6) == [(0, 10, 2), (10, 23, 4), (23, 32, 5)]  # whole frames
+    assert batch_bounds(np.zeros(0, np.int64), 0, 4, 10) == []
+
+
+@pytest.mark.parametrize("scan, window", [
+    ({}, (12.3, 14.05)),  # the LRI default, the last frame partial
+    ({"direction": "unidirectional", "frame_retrace_s": 0.05}, (0.0, 2.0)),
+    ({"samples_per_line": 7, "lines_per_frame": 3, "line_period_s": 0.001, "prf_hz": 9000}, (-3.3, -1.0)),
+    ({"samples_per_line": 10, "lines_per_frame": 4, "line_period_s": 0.01, "prf_hz": 1000}, (5.0, 5.16)),  # exact frames
+    ({}, (1.0, 1.0)),  # no pulse
+])
+def test_pulse_schedule_builds_the_pulses_of_scan_pulses(scan, window):
+    from hdtsim.lidarsim.config import ScanConfig
+    from hdtsim.lidarsim.pattern import pulse_schedule, scan_pulses
+
+    cfg = ScanConfig.model_validate(scan)
+    ref = scan_pulses(cfg, *window)
+    sch = pulse_schedule(cfg, *window)
+    assert len(sch) == len(ref)
+    for got, want in zip(sch.frame_starts(), ref.frame_starts()):
+        assert np.array_equal(got, want)
+    cuts = [0, 1, 17, len(ref) // 3, len(ref) - 2, len(ref)]
+    cuts = sorted({min(max(c, 0), len(ref)) for c in cuts})
+    pieces = [sch.take(slice(a, b)) for a, b in zip(cuts, cuts[1:])] or [sch.take(slice(0, 0))]
+    for name in ("pulse", "t", "frame", "line", "sample", "az_cmd_rad", "el_cmd_rad"):
+        got = np.concatenate([getattr(p, name) for p in pieces])
+        want = getattr(ref, name)
+        assert got.dtype == want.dtype and np.array_equal(got, want), name
 
 
 def test_pulses_per_batch_is_the_budget_in_packets_of_16_pulses():
@@ -108,7 +135,7 @@ def test_frames_split_across_batches_give_the_same_record(raster, frames, fpb):
     any table: the mirror, encoder and range noise streams are per frame and continue across the
     pieces; the receiver noise is keyed by pulse."""
     from hdtsim.lidarsim.config import LidarConfig
-    from hdtsim.lidarsim.pattern import scan_pulses
+    from hdtsim.lidarsim.pattern import pulse_schedule, scan_pulses
     from hdtsim.lidarsim.scan import batch_bounds, pulses_per_batch, simulate_scan
 
     ns, nl = raster
@@ -119,12 +146,14 @@ def test_frames_split_across_batches_give_the_same_record(raster, frames, fpb):
     split = LidarConfig.model_validate({**base, "max_subrays_per_batch": 2 ** 14})
     fn = static_pose_fn([0.0, 1.5, 0.0])
     pulses = scan_pulses(whole.scan, 0.0, frames * nl * ns / 8000 - 1e-6)
-    cuts = batch_bounds(pulses.frame, fpb, pulses_per_batch(split, 7))
-    assert len(cuts) > len(batch_bounds(pulses.frame, fpb, pulses_per_batch(whole, 7)))
+    first = pulses.frame_starts()[1]
+    cuts = batch_bounds(first, len(pulses), fpb, pulses_per_batch(split, 7))
+    assert len(cuts) > len(batch_bounds(first, len(pulses), fpb, pulses_per_batch(whole, 7)))
     assert any(len(np.unique(pulses.frame[lo:hi])) > 1 or hi - lo < ns * nl for lo, hi, _ in cuts)
     ticks = []
     a = simulate_scan(whole, geom, pulses, fn, seed=11)
-    b = simulate_scan(split, geom, pulses, fn, seed=11, ticks=lambda d, n: ticks.append((d, n)))
+    sch = pulse_schedule(whole.scan, 0.0, frames * nl * ns / 8000 - 1e-6)  # built batch by batch
+    b = simulate_scan(split, geom, sch, fn, seed=11, ticks=lambda d, n: ticks.append((d, n)))
     assert ticks[-1] == (frames, frames) and len(ticks) == len(cuts)
     assert a.stats["n_returns"] == b.stats["n_returns"] > 100
     for name in ("returns", "truth", "returns_truth", "parts_truth"):
