@@ -164,7 +164,7 @@ def test_frames_split_across_batches_give_the_same_record(raster, frames, fpb):
 
 
 _CHILD = """
-import resource, sys
+import sys
 from hdtsim.lidarsim import io
 io.ROW_GROUP_ROWS = 8192
 from hdtsim.campaign.cli import main
@@ -174,13 +174,20 @@ try:
 except SystemExit as e:
     if e.code:
         raise
-print("PEAK_RSS_KB", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+# VmHWM, the peak of this process's own memory map: ru_maxrss would carry the parent's (pytest's,
+# ~600 MB with the built target) across fork and exec on Linux, and hide the scan's
+print("PEAK_RSS_KB", next(int(ln.split()[1]) for ln in open("/proc/self/status") if ln.startswith("VmHWM")))
 """
-# a dense raster on the small scene: 50 000 pulses a 0.8 s frame, one sub-ray, one frame per batch
+# a dense raster on the small scene: 50 000 pulses a 0.8 s frame, one sub-ray, 4 frames a group cut into
+# batches of the budget's 16 384 sub-rays (= pulses): every frame is split across 4 batches
 _DENSE = ["--set", "lidar.scan.prf_hz=62500", "--set", "lidar.scan.samples_per_line=500",
           "--set", "lidar.scan.line_period_s=0.008", "--set", "lidar.scan.lines_per_frame=100",
-          "--set", "lidar.beam.n_subrays=1", "--set", "lidar.frames_per_batch=1"]
-RSS_GROWTH_BOUND_MB = 60.0  # measured: +32 MB streamed, +122 MB holding the record (50 000 -> 200 000 pulses)
+          "--set", "lidar.beam.n_subrays=1", "--set", "lidar.frames_per_batch=4",
+          "--set", "lidar.max_subrays_per_batch=16384"]
+# measured (2-core machine, 2026-12-18): peak RSS 354 MB at 50 000 pulses, 360 MB at 400 000 (+6 MB for 8x
+# the pulses; before the pulse schedule and the sub-ray budget: +32 MB for 4x with one frame a batch, and
+# +122 MB holding the record). A scan holding its 44 B/pulse pulse table again: +21 MB here (measured).
+RSS_GROWTH_BOUND_MB = 12.0
 
 
 def _peak_rss_mb(out: Path, frames: int) -> tuple[float, int]:
@@ -190,13 +197,18 @@ def _peak_rss_mb(out: Path, frames: int) -> tuple[float, int]:
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stderr[-3000:]
     kb = [int(x.split()[1]) for x in res.stdout.splitlines() if x.startswith("PEAK_RSS_KB")]
-    pulses = json.loads((out / "manifest.json").read_text())["extra"]["lidar"]["pulses"]
-    return kb[0] / 1024, pulses
+    manifest = json.loads((out / "manifest.json").read_text())
+    # a CAD build in the process (an empty target cache) would dwarf the scan's memory
+    assert manifest["extra"]["target_cached"] is True
+    return kb[0] / 1024, manifest["extra"]["lidar"]["pulses"]
 
 
 @pytest.mark.slow
-def test_peak_rss_does_not_grow_with_pulse_count(tmp_path):
+def test_peak_rss_does_not_grow_with_pulse_count(tmp_path, small_run):
+    """At a fixed batch budget the peak RSS of `hdtsim scan` is the process's base plus one batch plus
+    the pending row groups (8 192 rows a table here): 8x the pulses add (almost) nothing. (small_run:
+    the target is built into the session's cache first, so both scans load it from there.)"""
     small, n1 = _peak_rss_mb(tmp_path / "n", 1)
-    large, n4 = _peak_rss_mb(tmp_path / "4n", 4)
-    assert n4 >= 3.9 * n1 and n1 >= 40_000
-    assert large - small < RSS_GROWTH_BOUND_MB, (small, large, n1, n4)
+    large, n8 = _peak_rss_mb(tmp_path / "8n", 8)
+    assert n8 >= 7.9 * n1 and n1 >= 40_000
+    assert large - small < RSS_GROWTH_BOUND_MB, (small, large, n1, n8)
