@@ -13,8 +13,9 @@ Whole process (--process, or as part of the full run): `hdtsim scan hdt1b` as a 
 fresh process, at 80 000 and 800 000 pulses (a denser raster, 62 500 pulses/s, 50 000 pulses a
 0.8 s frame, over a window set by lidar.scan.start_s/stop_s from the measurement window's start):
 wall and CPU seconds of the process, pulses/s, start-up (process start to the first cast), the
-scan stage's time and the peak RSS (the tables are written while the scan runs, so it does not grow
-with the pulse count; frames_per_batch 1 and 4).
+scan stage's time and the peak RSS (the tables are written while the scan runs and a batch is at most
+lidar.max_subrays_per_batch sub-rays, so it does not grow with the pulse count; frames_per_batch 1
+and 4, and two other budgets).
 
     HDTSIM_CACHE=/tmp/hc .venv/bin/python benchmarks/bench_lidar.py [--quick] [--repeat K] [--process]
 """
@@ -33,7 +34,8 @@ DENSE = ["--set", "lidar.scan.prf_hz=62500", "--set", "lidar.scan.samples_per_li
 PULSES_PER_S = 62500.0
 
 
-def whole_process(n_pulses: int, frames_per_batch: int = 4, start_s: float = 5.46) -> dict:
+def whole_process(n_pulses: int, frames_per_batch: int = 4, start_s: float = 5.46,
+                  max_subrays_per_batch: int | None = None) -> dict:
     """`hdtsim scan hdt1b` of n_pulses (the DENSE raster) in a fresh process: wall, CPU, peak RSS
     (os.wait4), the scan stage's seconds (manifest) and the time to the first cast (HDTSIM_T0)."""
     import json
@@ -61,6 +63,8 @@ def whole_process(n_pulses: int, frames_per_batch: int = 4, start_s: float = 5.4
     argv = [sys.executable, "-c", probe, "scan", "hdt1b", "--out", out, *DENSE,
             "--set", f"lidar.scan.start_s={start_s}", "--set", f"lidar.scan.stop_s={stop:.6f}",
             "--set", f"lidar.frames_per_batch={frames_per_batch}"]
+    if max_subrays_per_batch is not None:
+        argv += ["--set", f"lidar.max_subrays_per_batch={max_subrays_per_batch}"]
     t0 = time.time()
     proc = subprocess.Popen(argv, env=dict(os.environ, BENCH_T0=repr(t0)), stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
@@ -81,17 +85,23 @@ def whole_process(n_pulses: int, frames_per_batch: int = 4, start_s: float = 5.4
 
 
 def process_table() -> None:
+    """The whole-process rows: 80 000 and 800 000 pulses at 4 and 1 frames a batch (the default sub-ray
+    budget, lidar.max_subrays_per_batch = 2^19: 27 584 pulses of 19 sub-rays, so a 50 000-pulse frame
+    is cut in two), and 800 000 at a budget of 2^17 (6 896 pulses) and of 2^23 (whole frame groups,
+    as before the budget)."""
     import os
 
     print(f"whole process, `hdtsim scan hdt1b` (N = 19 sub-rays, dense raster {PULSES_PER_S:.0f} pulses/s), "
           f"load {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs:")
-    print(f"{'pulses':>8s} {'fpb':>3s} {'wall s':>7s} {'CPU s':>7s} {'pulses/s':>9s} {'(CPU)':>8s} "
+    print(f"{'pulses':>8s} {'fpb':>3s} {'budget':>8s} {'wall s':>7s} {'CPU s':>7s} {'pulses/s':>9s} {'(CPU)':>8s} "
           f"{'1st cast s':>10s} {'scan s':>7s} {'peak RSS MB':>11s} load")
-    for n, fpb in ((80_000, 4), (800_000, 4), (80_000, 1), (800_000, 1)):
-        r = whole_process(n, fpb)
-        print(f"{r['pulses']:8d} {fpb:3d} {r['wall_s']:7.2f} {r['cpu_s']:7.2f} {r['pulses'] / r['wall_s']:9.0f} "
-              f"{r['pulses'] / r['cpu_s']:8.0f} {r['first_cast_s']:10.2f} {r['scan_s']:7.2f} {r['peak_rss_mb']:11.0f} "
-              f"{r['load'][0]:.2f}", flush=True)
+    for n, fpb, budget in ((80_000, 4, None), (800_000, 4, None), (80_000, 1, None), (800_000, 1, None),
+                           (800_000, 4, 2 ** 17), (800_000, 4, 2 ** 23)):
+        r = whole_process(n, fpb, max_subrays_per_batch=budget)
+        label = "default" if budget is None else f"2^{budget.bit_length() - 1}"
+        print(f"{r['pulses']:8d} {fpb:3d} {label:>8s} {r['wall_s']:7.2f} {r['cpu_s']:7.2f} "
+              f"{r['pulses'] / r['wall_s']:9.0f} {r['pulses'] / r['cpu_s']:8.0f} {r['first_cast_s']:10.2f} "
+              f"{r['scan_s']:7.2f} {r['peak_rss_mb']:11.0f} {r['load'][0]:.2f}", flush=True)
 
 
 def main() -> None:
