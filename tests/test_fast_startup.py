@@ -178,3 +178,29 @@ def test_a_scan_record_imports_neither_pandas_nor_the_chain_nor_matplotlib(tmp_p
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "IMPORTED []" in res.stdout, res.stdout
+
+
+@pytest.mark.slow
+def test_a_scan_of_a_cached_target_imports_no_cad_kernel(tmp_path, small_run):
+    """`hdtsim scan` with the target in the cache (small_run built it into the session's cache) loads it
+    from there: neither CadQuery nor its OpenCascade bindings (OCP) are imported, nor matplotlib or
+    pandas; the scan's pulses are built batch by batch (no whole-scan pulse table)."""
+    code = (
+        "import sys\n"
+        "import hdtsim.lidarsim.pattern as P\n"
+        "def refuse(*a, **k):\n"
+        "    raise AssertionError('the whole-scan pulse table was built')\n"
+        "P.scan_pulses = refuse\n"
+        "from hdtsim.campaign.cli import main\n"
+        f"sys.argv = ['hdtsim', 'scan', 'small', '--out', {str(tmp_path / 'run')!r}, '--quiet']\n"
+        "try:\n"
+        "    main()\n"
+        "except SystemExit as e:\n"
+        "    assert not e.code, e.code\n"
+        "print('IMPORTED', [m for m in ('cadquery', 'OCP', 'matplotlib', 'pandas') if m in sys.modules])\n")
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    import json
+    assert json.loads((tmp_path / "run" / "manifest.json").read_text())["extra"]["target_cached"] is True
+    assert "IMPORTED []" in res.stdout, res.stdout
