@@ -164,19 +164,19 @@ Sink = Callable[[dict, dict, dict, dict], None]  # (returns, truth, returns_trut
 WAVEFORM_CAP = 256
 
 
-def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses | PulseSchedule, pose_fn: PoseFn,
-                  seed: int, sink: Sink | None = None,
+def simulate_scan(cfg: LidarConfig, geometry: SceneGeometry, pulses: ScanPulses | PulseSchedule,
+                  pose_fn: PoseFn, seed: int, sink: Sink | None = None,
                   ticks: Callable[[int, int], None] | None = None, waveform_sink=None) -> LidarRecord:
     """Simulate every pulse of `pulses` (sorted by time, whole frames contiguous): a ScanPulses, or a
     PulseSchedule that builds each batch's pulses when it is cast (the scan then holds no per-pulse
     array longer than a batch).
 
     Per batch (`frames_per_batch` frames, cut into pieces of at most `max_subrays_per_batch`
-    sub-rays: `batch_bounds`; a split frame's noise draws are those of the whole frame): the pose of every pulse (compiled spline), its beam axes
-    in the MRF, one Mitsuba traversal of all sub-rays (expanded from the per-pulse beams inside the
-    kernel), then lidarsim._fused.pulse_chain: per pulse the float64 refinement, lidar equation,
-    waveform with counter-based receiver noise, detection and truth; numpy only selects the returns
-    and assembles the tables.
+    sub-rays: `batch_bounds`; a split frame's noise draws are those of the whole frame): the pose
+    of every pulse (compiled spline), its beam axes in the MRF, one Mitsuba traversal of all
+    sub-rays (expanded from the per-pulse beams inside the kernel), then lidarsim._fused.pulse_chain:
+    per pulse the float64 refinement, lidar equation, waveform with counter-based receiver noise,
+    detection and truth; numpy only selects the returns and assembles the tables.
 
     With `sink`, each batch's four tables go to sink(returns, truth, returns_truth, parts_truth) as
     soon as the batch is done (lidarsim.io.LidarTableWriter writes them while the scan runs) and
