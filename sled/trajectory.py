@@ -268,6 +268,25 @@ def damped_mode_noise(n: int, dt: float, rng: np.random.Generator, f_n: float, z
 
 
 # =========================================================================== the builder
+def _product(p: Rotation, q: Rotation) -> Rotation:
+    """p * q for two stacks of N rotations, the same to the last bit as scipy's `Rotation.__mul__`
+    (tests/test_sled_trajectory.py): sled.rotations._compose_quat's operations in the same order
+    (r_xyz = p_w q_xyz + q_w p_xyz + p_xyz x q_xyz, r_w = p_w q_w - p_x q_x - p_y q_y - p_z q_z),
+    normalised by Rotation.from_quat as scipy's product is; numpy's elementwise float64 operations
+    round each operation as the compiled loop does (no fused multiply-add, no reassociation)."""
+    a, b = p.as_quat(), q.as_quat()
+    if a.ndim != 2 or b.ndim != 2 or a.shape != b.shape:
+        return p * q
+    a0, a1, a2, a3 = a.T
+    b0, b1, b2, b3 = b.T
+    out = np.empty_like(a)
+    out[:, 0] = a3 * b0 + b3 * a0 + (a1 * b2 - a2 * b1)
+    out[:, 1] = a3 * b1 + b3 * a1 + (a2 * b0 - a0 * b2)
+    out[:, 2] = a3 * b2 + b3 * a2 + (a0 * b1 - a1 * b0)
+    out[:, 3] = a3 * b3 - a0 * b0 - a1 * b1 - a2 * b2
+    return Rotation.from_quat(out)
+
+
 def _track_frames(tangent: np.ndarray) -> Rotation:
     """R_mrf_track with z along the tangent, x = up x z (left), y = z x x."""
     z = tangent / np.linalg.norm(tangent, axis=1, keepdims=True)
@@ -331,9 +350,12 @@ def build_trajectory(sled_cfg, target_truth, rng: np.random.Generator) -> Trajec
                                                                         att.vibration_cutoff_hz)
     rot_vib *= envelope[:, None]
     trans_vib *= envelope[:, None]
-    R_dyn = Rotation.from_rotvec(np.column_stack([np.zeros(n), yaw, np.zeros(n)])) * \
-        Rotation.from_rotvec(np.column_stack([-pitch, np.zeros(n), np.zeros(n)]))
-    R_mrf_bench = R_track * R_dyn * Rotation.from_rotvec(rot_vib)
+    # _product: scipy's Rotation product bit for bit, in numpy (three products of the knot stack by
+    # Rotation.__mul__ were ~0.05 s of a scan's start-up; sled.rotations.compose, the same arithmetic
+    # in numba, costs more than that here by loading its compiled kernel in the process)
+    R_dyn = _product(Rotation.from_rotvec(np.column_stack([np.zeros(n), yaw, np.zeros(n)])),
+                     Rotation.from_rotvec(np.column_stack([-pitch, np.zeros(n), np.zeros(n)])))
+    R_mrf_bench = _product(_product(R_track, R_dyn), Rotation.from_rotvec(rot_vib))
     offset = np.array([0.0, sled_cfg.bench.height_above_rail_m, 0.0]) + trans_vib
     P = rail + R_track.apply(offset)
 
