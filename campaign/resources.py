@@ -19,6 +19,7 @@ import os
 from dataclasses import dataclass
 
 from hdtsim.core.config import ConfigError
+from hdtsim.lidarsim.config import pulses_per_batch
 
 # per-element costs (bytes), upper bounds measured on small and hdt1b (2-core machine, 2026-12)
 B_PER_SUBRAY_IN_FLIGHT = 96  # Dr.Jit ray and hit buffers + the float32/int32 hit arrays in numpy
@@ -141,9 +142,14 @@ def estimate(sc, stages: list[str] | None = None) -> list[Estimate]:
         s = sc.lidar.scan
         per_frame = s.samples_per_line * s.lines_per_frame
         n_sub = sc.lidar.beam.n_subrays
-        batch = sc.lidar.frames_per_batch * per_frame * n_sub * B_PER_SUBRAY_IN_FLIGHT
-        out.append(Estimate("scan", f"{sc.lidar.frames_per_batch} frames x {per_frame} pulses x {n_sub} sub-rays "
-                                    "in flight", batch, "lidar.beam.n_subrays"))
+        # a batch: frames_per_batch whole frames, cut to at most max_subrays_per_batch sub-rays (whole
+        # pulses: lidarsim.config.pulses_per_batch, the scan's own rule)
+        frames_pulses = sc.lidar.frames_per_batch * per_frame
+        budget_pulses = pulses_per_batch(sc.lidar, n_sub)
+        in_flight = min(frames_pulses, budget_pulses)
+        batch = in_flight * n_sub * B_PER_SUBRAY_IN_FLIGHT
+        out.append(Estimate("scan", f"{in_flight} pulses x {n_sub} sub-rays in flight (a batch)", batch,
+                            "lidar.max_subrays_per_batch" if budget_pulses < frames_pulses else "lidar.beam.n_subrays"))
         pulses = _scan_window_s(sc, rec) * s.prf_hz
         out.append(Estimate("scan", f"{pulses:.3g} pulses recorded", pulses * B_PER_PULSE_RECORD, "lidar.scan.prf_hz"))
     if "digicam" in stages and sc.digicam.enabled:

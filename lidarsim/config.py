@@ -172,3 +172,11 @@ class LidarConfig(StrictModel):
                              f"detection threshold waveform.threshold_w ({self.waveform.threshold_w} W): the "
                              "calibration echo must be detectable")
         return self
+
+
+def pulses_per_batch(cfg: "LidarConfig", n_subrays: int) -> int:
+    """At most cfg.max_subrays_per_batch sub-rays a batch, in whole pulses: a multiple of 16 pulses
+    when that is at least 16 (so a split batch starts on a 16-ray packet boundary of the coherent
+    traversal, as the unsplit batch's rays are packed), at least one pulse."""
+    p = max(1, cfg.max_subrays_per_batch // max(1, n_subrays))
+    return p - p % 16 if p >= 16 else p

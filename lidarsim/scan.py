@@ -17,7 +17,7 @@ from hdtsim.core.seeds import stream
 from hdtsim.lidarsim._tables import ChainConstants, PulseBatch
 from hdtsim.lidarsim.beam import BeamLayout, beam_layout, direction_l
 from hdtsim.lidarsim.cast import SceneGeometry
-from hdtsim.lidarsim.config import LidarConfig
+from hdtsim.lidarsim.config import LidarConfig, pulses_per_batch
 from hdtsim.lidarsim.pattern import PulseSchedule, ScanPulses
 from hdtsim.lidarsim.waveform import Echoes, quantise_range, select_returns
 
@@ -134,14 +134,6 @@ def batch_bounds(frame_first: np.ndarray, n_pulses: int, frames_per_batch: int,
             c1 = min(c0 + max_pulses, hi)
             out.append((c0, c1, int(np.searchsorted(ends, c1, side="right"))))
     return out
-
-
-def pulses_per_batch(cfg: LidarConfig, n_subrays: int) -> int:
-    """At most cfg.max_subrays_per_batch sub-rays a batch, in whole pulses: a multiple of 16 pulses
-    when that is at least 16 (so a split batch starts on a 16-ray packet boundary of the coherent
-    traversal, as the unsplit batch's rays are packed), at least one pulse."""
-    p = max(1, cfg.max_subrays_per_batch // max(1, n_subrays))
-    return p - p % 16 if p >= 16 else p
 
 
 def chain_constants(cfg: LidarConfig, geometry: SceneGeometry, layout: BeamLayout,

@@ -392,7 +392,10 @@ def test_resource_estimate_refuses_naming_the_field():
     sc = load_scenario("small")
     est = check(sc, limit_bytes=8 * 2**30)  # the built-in fits comfortably
     assert {e.stage for e in est} >= {"target", "simulate", "scan", "digicam", "process"}
-    for sets, fld in [(["lidar.beam.n_subrays=9919"], "lidar.beam.n_subrays"),
+    # a batch is cut to lidar.max_subrays_per_batch sub-rays: with the default budget a 9919-sub-ray beam fits
+    check(load_scenario("small", ["lidar.beam.n_subrays=9919"]), ["scan"], limit_bytes=8 * 2**30)
+    for sets, fld in [(["lidar.beam.n_subrays=9919", "lidar.max_subrays_per_batch=1073741824"],
+                       "lidar.beam.n_subrays"),  # 20 000 pulses a batch (whole frames) x 9919: 18.5 GiB
                       (["target.tessellation.tolerance_m=1e-6"], "target.tessellation.tolerance_m"),
                       (["pipeline.hazards.bin_m=0.001"], "pipeline.hazards.bin_m"),
                       (["digicam.calibration.samples_axis=16", "digicam.camera.width_px=8192",
