@@ -250,6 +250,16 @@ class RegistrationConfig(StrictModel):
     # a direction is observed when λ ≥ min_eigen_ratio λ_max and its σ = 1/√λ ≤ max_sigma_m (docs/pipeline.md)
     min_eigen_ratio: Annotated[float, Field(gt=0, le=1)] = 0.01
     max_sigma_m: Annotated[float, Field(gt=0, le=100)] = 0.05
+    # the beam-footprint range bias of the returns (docs/pipeline.md "The registration's own error"): a
+    # divergent beam on a surface tilted by α to it returns an echo spread over R tan α θ/4 in range, which
+    # a constant-fraction discriminator times early by (√(s² + σ_b²) − s)·√(−2 ln f); "correct": each pair's
+    # point-to-plane residual is corrected by the predicted bias of both its points and the prediction² is
+    # added to the pair's variance (the model is first order: on domes and truncated faces it is off by up
+    # to 3x); "variance": the variance only; "none": neither (the registration before issue 18's fix)
+    footprint: Literal["correct", "variance", "none"] = "correct"
+    beam_divergence_mrad: Annotated[float, Field(ge=0, le=100)] = 2.0  # full 1/e² angle (LRI: 2 mrad); 0: a pencil beam, no bias
+    pulse_fwhm_ns: Annotated[float, Field(gt=0, le=1000)] = 5.0  # the transmitted pulse (Gaussian), FWHM
+    cfd_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.5  # the receiver's constant-fraction discriminator
 
     @model_validator(mode="after")
     def _check(self) -> "RegistrationConfig":

@@ -186,22 +186,28 @@ class _LidarAid:
         self.cloning = reference is None and cfg.relative_model == "clone"
         # navigate() keeps this many cloned epochs (one per map frame); 0: no cloning
         self.max_clones = cfg.map_frames if self.cloning else 0
-        self.kept: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # clone key -> (prior-placed points, τ per point)
+        # clone key -> (prior-placed points, τ per point, the LIDAR origin at each point's fire time)
+        self.kept: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.map_origins: list[np.ndarray] = []
 
     def times(self) -> np.ndarray:
         return np.array([self.t_s[idx].max() for _, idx in self.frames])
 
-    def _cloned_map(self, clones) -> tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, float]]]:
-        """The map frames placed with their clones' current estimates: points, labels, (p_imu, τ̄) per clone."""
-        pts, lab, info = [], [], []
+    def _cloned_map(self, clones) -> tuple[np.ndarray, np.ndarray, list[tuple[np.ndarray, float]], np.ndarray]:
+        """The map frames placed with their clones' current estimates: points, labels, (p_imu, τ̄) per clone,
+        and the LIDAR origins of the points moved with them."""
+        pts, lab, info, org = [], [], [], []
         for j, cl in enumerate(clones):
-            q0, tau = self.kept[cl.key]
-            q = (q0 - cl.p0) @ (cl.C @ cl.C0.T).T + cl.p - np.outer(tau, cl.v - cl.v0)
+            q0, tau, o0 = self.kept[cl.key]
+            dC = (cl.C @ cl.C0.T).T
+            shift = cl.p - np.outer(tau, cl.v - cl.v0)
+            q = (q0 - cl.p0) @ dC + shift
             pts.append(q)
+            org.append((o0 - cl.p0) @ dC + shift)
             lab.append(np.full(len(q), j))
             info.append((cl.p, float(tau.mean())))
         self.kept = {cl.key: self.kept[cl.key] for cl in clones}
-        return np.vstack(pts), np.concatenate(lab), info
+        return np.vstack(pts), np.concatenate(lab), info, np.vstack(org)
 
     def __call__(self, t_now, t_hist, C_hist, p_hist, P, clones=()):
         key = self.next
@@ -210,24 +216,29 @@ class _LidarAid:
         cfg = self.cfg
         t_f = self.t_s[idx]
         pts = deskew(t_f, self.points_l_m[idx], t_hist, C_hist, p_hist, self.T_imu_lidar)
+        # the LIDAR origin at each fire time (the same deskew of the sensor's own origin): the beam of each
+        # return, for the registration's footprint model
+        org = deskew(t_f, np.zeros((len(idx), 3)), t_hist, C_hist, p_hist, self.T_imu_lidar)
         good = np.all(np.isfinite(pts), axis=1)
-        pts, tau = pts[good], float(t_now) - t_f[good]
+        pts, tau, org = pts[good], float(t_now) - t_f[good], org[good]
         tau_mean = float(tau.mean()) if len(tau) else 0.0
         base = dict(frame=number, t_s=float(t_f.max()), n_returns=len(idx))
         first = dict(frame=number, t_s=float(t_f.max()), n_returns=len(idx), reason="first frame: starts the map")
         if self.cloning:
             if not clones:
-                self.kept[key] = (pts, tau)
+                self.kept[key] = (pts, tau, org)
                 return None, None, None, FrameFix(**first), True
-            m_pts, m_lab, m_info = self._cloned_map(clones)
-            target = make_target(m_pts, cfg.registration, m_lab)
+            m_pts, m_lab, m_info, m_org = self._cloned_map(clones)
+            target = make_target(m_pts, cfg.registration, m_lab, origins_m=m_org)
         else:
             if self.reference is None and not self.map:
                 self.map.append(pts)
+                self.map_origins.append(org)
                 self.P_anchor = P[np.ix_(_POSE, _POSE)].copy()
                 return None, None, None, FrameFix(**first)
-            target = self.reference if self.reference is not None else make_target(np.vstack(self.map), cfg.registration)
-        reg = register(pts, target, cfg.registration)
+            target = self.reference if self.reference is not None else make_target(
+                np.vstack(self.map), cfg.registration, origins_m=np.vstack(self.map_origins))
+        reg = register(pts, target, cfg.registration, org)
         fix = dict(base, n_pairs=reg.n_pairs, rms_m=reg.rms_m, sigma_m=reg.sigma_m, iterations=reg.iterations,
                    converged=reg.converged, eigenvalues_per_m2=reg.eigenvalues, weakest=reg.weakest_direction,
                    axis_observed=_axis_observed(reg), n_observed=reg.n_observed, correction=reg.delta)
@@ -236,14 +247,14 @@ class _LidarAid:
                 f"registration did not converge ({reg.n_pairs} pairs, {reg.iterations} iterations)")
             return None, None, None, FrameFix(**fix, reason=why), False
         if self.cloning:
-            self.kept[key] = (pts, tau)
+            self.kept[key] = (pts, tau, org)
             H, z, R = relative_measurement(reg, p_hist[-1], tau_mean, m_info, cfg, P.shape[0] - 9 * len(clones))
         else:
             anchor = self.P_anchor if (cfg.anchor_covariance and self.reference is None) else None
             H, z, R = measurement(reg, p_hist[-1], cfg, anchor, tau_mean)
             H = np.hstack([H, np.zeros((H.shape[0], P.shape[1] - H.shape[1]))])
             if self.reference is None:
-                self._add_to_map(reg.apply(pts))
+                self._add_to_map(reg.apply(pts), reg.apply(org))
         if len(z) == 0:
             return None, None, None, FrameFix(**fix, reason="no translation direction observed"), self.cloning
         S = H @ P @ H.T + R
@@ -253,9 +264,11 @@ class _LidarAid:
                 f"innovation {chi2:.1f} per direction > gate {cfg.innovation_gate}")), self.cloning
         return H, z, R, FrameFix(**fix, chi2_per_dof=chi2, fed=True), self.cloning
 
-    def _add_to_map(self, pts: np.ndarray) -> None:
+    def _add_to_map(self, pts: np.ndarray, origins: np.ndarray) -> None:
         self.map.append(pts)
+        self.map_origins.append(origins)
         del self.map[: max(0, len(self.map) - self.cfg.map_frames)]
+        del self.map_origins[: max(0, len(self.map_origins) - self.cfg.map_frames)]
 
 
 @dataclass(frozen=True)

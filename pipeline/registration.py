@@ -20,6 +20,19 @@ eigenvalue is at least `min_eigen_ratio` of the largest one and its standard dev
 ("solution remapping"), so the correction never moves along a direction the geometry does not
 constrain (a flat wall: the two in-plane translations and the rotation about its normal).
 
+The returns' beam-footprint bias (`footprint`, issue 18): a return is the constant-fraction time of the
+echo of a 2 mrad footprint, not of the boresight point. On a locally planar surface tilted by α to the
+beam the footprint's range spread is σ_b = R tan α θ/4 (θ the full 1/e² divergence: the footprint's
+1σ radius is Rθ/4), the echo a Gaussian of σ √(s² + σ_b²) (s the pulse's range σ), and a discriminator at
+fraction f times it early by Δr = (√(s² + σ_b²) − s)·√(−2 ln f) (docs/lidar.md, "Beam-filling targets").
+The point then lies Δr |n·u| off the surface along its normal (u the beam direction), toward the
+sensor. With each point's sensor origin given (source: `source_origins_m`; target: `make_target(...,
+origins_m=)`), every pair's residual is corrected by the predicted offset of both its points, and the
+prediction² is added to the pair's variance (`footprint: correct`; `variance`: the variance only). On
+hdt1b the uncorrected offsets are what biased the registration laterally: the grazing surfaces that
+carry the lateral information (the van gaps' side faces, the hemisphere flanks) are all seen from the
+track side, and their offset grows with the range (docs/pipeline.md).
+
 Nearest neighbours: scipy's cKDTree; normals: PCA of the k nearest target points. Everything is
 vectorised over points; the loop is over the Gauss-Newton iterations only. It ends when a step is below
 `convergence_m` or the pair set repeats one of the last `CYCLE_MEMORY` (4) sets: on hdt1b the nearest
@@ -53,6 +66,11 @@ class Target:
     # optional (M,) int: which map frame each point comes from (0..n-1); the registration then reports the
     # information each frame contributes (Registration.label_information)
     labels: np.ndarray | None = None
+    # optional: each point's beam direction (M, 3, unit, sensor -> point) and range (M,) when it was measured
+    # (from the sensor origins given to make_target); without them its footprint bias is taken as zero
+    # (a surveyed model's exact surface)
+    beam_dirs: np.ndarray | None = None
+    ranges_m: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -122,11 +140,35 @@ def estimate_normals(points_m: np.ndarray, k: int, tree: cKDTree | None = None) 
     return normals, planarity
 
 
-def make_target(points_m: np.ndarray, cfg: RegistrationConfig, labels: np.ndarray | None = None) -> Target:
+def _beams(points_m: np.ndarray, origins_m: np.ndarray | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(unit beam directions sensor -> point, ranges) of points measured from `origins_m` (None: None)."""
+    if origins_m is None:
+        return None, None
+    d = np.asarray(points_m, float) - np.asarray(origins_m, float)
+    r = np.linalg.norm(d, axis=1)
+    return d / np.maximum(r, 1e-12)[:, None], r
+
+
+def make_target(points_m: np.ndarray, cfg: RegistrationConfig, labels: np.ndarray | None = None,
+                origins_m: np.ndarray | None = None) -> Target:
+    """A target of measured points (their normals and planarity by PCA); `origins_m` (M, 3): the sensor
+    origin each point was measured from (its footprint bias is then modelled, module docstring)."""
     P = np.ascontiguousarray(points_m, float)
     tree = cKDTree(P)
     n, planarity = estimate_normals(P, cfg.normal_neighbours, tree)
-    return Target(P, n, planarity, tree, None if labels is None else np.asarray(labels, np.int64))
+    u, r = _beams(P, origins_m)
+    return Target(P, n, planarity, tree, None if labels is None else np.asarray(labels, np.int64), u, r)
+
+
+def footprint_bias_m(range_m: np.ndarray, cos_incidence: np.ndarray, cfg: RegistrationConfig) -> np.ndarray:
+    """The constant-fraction range bias Δr (m, > 0: the return reads nearer than the boresight point) of a
+    Gaussian beam of full 1/e² divergence θ on a plane at incidence α (module docstring):
+    Δr = (√(s² + σ_b²) − s)·√(−2 ln f), σ_b = R tan α θ/4, s = c τ_FWHM / (2·2√(2 ln 2))."""
+    theta = 1e-3 * cfg.beam_divergence_mrad
+    s = 299792458.0 * 1e-9 * cfg.pulse_fwhm_ns / (4.0 * np.sqrt(2.0 * np.log(2.0)))
+    c = np.clip(np.abs(np.asarray(cos_incidence, float)), 1e-3, 1.0)
+    sb = np.asarray(range_m, float) * np.sqrt(1.0 - c * c) / c * (0.25 * theta)
+    return (np.sqrt(s * s + sb * sb) - s) * np.sqrt(-2.0 * np.log(cfg.cfd_fraction))
 
 
 def model_target(points_m: np.ndarray, normals: np.ndarray) -> Target:
@@ -144,10 +186,16 @@ def observed_directions(lam: np.ndarray, cfg: RegistrationConfig) -> np.ndarray:
     return (lam >= cfg.min_eigen_ratio * lam_max) & (sig <= cfg.max_sigma_m)
 
 
-def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig) -> Registration:
-    """Point-to-plane ICP of `source_m` (N, 3) onto `target` (same frame); see the module docstring."""
+def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig,
+             source_origins_m: np.ndarray | None = None) -> Registration:
+    """Point-to-plane ICP of `source_m` (N, 3) onto `target` (same frame); `source_origins_m` (N, 3): the
+    sensor origin of each source point (for the footprint model); see the module docstring."""
     S0 = np.asarray(source_m, float)
-    S0 = S0[np.all(np.isfinite(S0), axis=1)]
+    finite = np.all(np.isfinite(S0), axis=1)
+    S0 = S0[finite]
+    fp = cfg.footprint != "none" and cfg.beam_divergence_mrad > 0
+    u_src, r_src = _beams(S0, None if (source_origins_m is None or not fp) else np.asarray(source_origins_m, float)[finite])
+    fp_tgt = fp and target.beam_dirs is not None
     c = S0.mean(axis=0) if len(S0) else np.zeros(3)
     L = float(np.sqrt(np.mean(np.sum((S0 - c) ** 2, axis=1)))) if len(S0) else 1.0
     L = max(L, 1e-3)
@@ -169,6 +217,26 @@ def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig) -> R
         ok[ok] &= target.planarity[j[ok]] >= good
         r_all = np.full(len(S), np.inf)
         r_all[ok] = np.einsum("ij,ij->i", target.normals[j[ok]], S[ok] - target.points_m[j[ok]])
+        var_fp = np.zeros(len(S))
+        if fp and (u_src is not None or fp_tgt):
+            # the footprint offsets along the pair's normal n of the source point (its beam turned with the
+            # correction) and of the target point; the measured residual is r - b_p + b_q (module docstring)
+            nj = target.normals[j[ok]]
+            b = np.zeros(int(ok.sum()))
+            v = np.zeros(int(ok.sum()))
+            if u_src is not None:
+                cu = np.einsum("ij,ij->i", nj, u_src[ok] @ R_tot.T)
+                bp = -footprint_bias_m(r_src[ok], cu, cfg) * cu
+                b += bp
+                v += bp * bp
+            if fp_tgt:
+                cq = np.einsum("ij,ij->i", nj, target.beam_dirs[j[ok]])
+                bq = -footprint_bias_m(target.ranges_m[j[ok]], cq, cfg) * cq
+                b -= bq
+                v += bq * bq
+            if cfg.footprint == "correct":
+                r_all[ok] -= b
+            var_fp[ok] = v
         ok &= np.abs(r_all) <= gate
         n_pairs = int(ok.sum())
         if n_pairs < cfg.min_pairs:
@@ -180,6 +248,8 @@ def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig) -> R
         J = np.hstack([n, np.cross(p - c - t_tot, n) / L])
         a = np.abs(r)
         w = np.where(a <= cfg.huber_m, 1.0, cfg.huber_m / np.maximum(a, 1e-30))
+        # the footprint term of each pair's variance, relative to the range noise floor
+        w = w / (1.0 + var_fp[ok] / cfg.range_sigma_m ** 2)
         Jw = J * w[:, None]
         A = Jw.T @ J
         b = -Jw.T @ r

@@ -172,7 +172,8 @@ def _run(imu, lidar, dv_bias=np.zeros(3), reference=None, **lcfg):
     p0, R0 = motion(np.array([t[0] - 1 / 400]))
     tl, fl, pl = lidar
     nav_cfg = NavigationConfig(stationary_until_s=None)
-    cfg = PipelineConfig(lidar_nav=dict(registration=dict(range_sigma_m=0.005), **lcfg)).lidar_nav
+    # the synthetic LIDAR (scan/cast) is a pencil beam: its returns carry no footprint bias to model
+    cfg = PipelineConfig(lidar_nav=dict(registration=dict(range_sigma_m=0.005, beam_divergence_mrad=0.0), **lcfg)).lidar_nav
     return lidar_aided(t, dth, dv + dv_bias, Pose(R0[0], p0[0]), np.zeros(3), T_em, Pose.identity(), Pose.identity(),
                        tl, fl, pl, nav_cfg, cfg, reference)
 
