@@ -196,6 +196,13 @@ def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig,
     fp = cfg.footprint != "none" and cfg.beam_divergence_mrad > 0
     u_src, r_src = _beams(S0, None if (source_origins_m is None or not fp) else np.asarray(source_origins_m, float)[finite])
     fp_tgt = fp and target.beam_dirs is not None
+    n_src = None
+    if u_src is not None and fp_tgt and len(S0) >= 3:
+        # the incidence of both points of a pair onto a map of measured points is taken from the registered
+        # frame's own normals (PCA, as the map's): it is the nearer and denser cloud when approaching, and a
+        # sparse map's normal straddling two faces misjudges a grazing incidence, where the bias is steepest
+        # in it. Onto a surveyed model the model's exact normal is used.
+        n_src, _ = estimate_normals(S0, cfg.normal_neighbours)
     c = S0.mean(axis=0) if len(S0) else np.zeros(3)
     L = float(np.sqrt(np.mean(np.sum((S0 - c) ** 2, axis=1)))) if len(S0) else 1.0
     L = max(L, 1e-3)
@@ -224,14 +231,15 @@ def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig,
             nj = target.normals[j[ok]]
             b = np.zeros(int(ok.sum()))
             v = np.zeros(int(ok.sum()))
+            n_inc = nj if n_src is None else n_src[ok] @ R_tot.T
             if u_src is not None:
-                cu = np.einsum("ij,ij->i", nj, u_src[ok] @ R_tot.T)
-                bp = -footprint_bias_m(r_src[ok], cu, cfg) * cu
+                up = u_src[ok] @ R_tot.T
+                bp = -footprint_bias_m(r_src[ok], np.einsum("ij,ij->i", n_inc, up), cfg) * np.einsum("ij,ij->i", nj, up)
                 b += bp
                 v += bp * bp
             if fp_tgt:
-                cq = np.einsum("ij,ij->i", nj, target.beam_dirs[j[ok]])
-                bq = -footprint_bias_m(target.ranges_m[j[ok]], cq, cfg) * cq
+                uq = target.beam_dirs[j[ok]]
+                bq = -footprint_bias_m(target.ranges_m[j[ok]], np.einsum("ij,ij->i", n_inc, uq), cfg) * np.einsum("ij,ij->i", nj, uq)
                 b -= bq
                 v += bq * bq
             if cfg.footprint == "correct":
