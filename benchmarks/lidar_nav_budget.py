@@ -72,6 +72,12 @@ VARIANTS = [
      {"lidar_nav.accel_matrix_states": True}),
     ("all, accel bias instability x10 in the filter", dict(imu="meas", lidar="meas"),
      {"navigation.accel_bias_instability_ug": 500.0}),
+    ("a, footprint model off (the registration before the fix)", dict(imu="exact", lidar="nf", start="exact", align="exact"),
+     {"lidar_nav.registration.footprint": "none"}),
+    ("a, footprint as variance only (not corrected)", dict(imu="exact", lidar="nf", start="exact", align="exact"),
+     {"lidar_nav.registration.footprint": "variance"}),
+    ("all, footprint model off", dict(imu="meas", lidar="meas"), {"lidar_nav.registration.footprint": "none"}),
+    ("all, footprint as variance only", dict(imu="meas", lidar="meas"), {"lidar_nav.registration.footprint": "variance"}),
 ]
 
 
@@ -177,25 +183,31 @@ def imu_sources(R, NF) -> None:
 def registration_error(R) -> None:
     """Each frame deskewed with the exact trajectory and alignment and registered onto its exact
     predecessors (the map of `map_frames`): the correction is the registration's own error; printed
-    with its observed-direction error normalised by the Hessian variance 1/λ (no inflation)."""
+    with its observed-direction error normalised by the Hessian variance 1/λ (no inflation), without
+    the footprint model (`footprint: none`, the registration before issue 18's fix) and with it (default)."""
     from hdtsim.pipeline.lidar_nav import frame_slices
     from hdtsim.pipeline.registration import make_target, register
     cfg = PipelineConfig().lidar_nav
     T_bl = R.align_exact.poses["lidar"]
     t = R.lidar[chain.LIDAR_T]
-    pts = []
+    pts, org = [], []
     for _, i in frame_slices(t, R.lidar["frame"]):
         if len(i) >= cfg.min_returns:
             tt = t[i]
-            pts.append(R.exact.rotation_at(tt).apply(T_bl.apply(R.lidar["points_l_m"][i])) + R.exact.position_at(tt))
-    print("| frame | returns | observed | converged | δt x / y / z (mm) | δθ x / y / z (mrad) | mean (z/σ)² per observed direction |")
-    print("|---|---|---|---|---|---|---|")
+            Rb, pb = R.exact.rotation_at(tt), R.exact.position_at(tt)
+            pts.append(Rb.apply(T_bl.apply(R.lidar["points_l_m"][i])) + pb)
+            org.append(Rb.apply(np.tile(T_bl.translation_m, (len(i), 1))) + pb)  # the LIDAR origin at each fire time
+    print("| frame | returns | footprint | observed | converged | δt x / y / z (mm) | δθ x / y / z (mrad) | mean (z/σ)² per observed direction |")
+    print("|---|---|---|---|---|---|---|---|")
     for k in range(1, len(pts)):
-        reg = register(pts[k], make_target(np.vstack(pts[max(0, k - cfg.map_frames):k]), cfg.registration), cfg.registration)
-        U, S = reg.observed_projection()
-        nz2 = (U.T @ reg.delta) ** 2 / S
-        print(f"| {k} | {len(pts[k])} | {reg.n_observed} | {reg.converged} | {' / '.join(f'{1e3 * v:.1f}' for v in reg.delta[:3])} | "
-              f"{' / '.join(f'{1e3 * v:.2f}' for v in reg.delta[3:])} | {float(np.mean(nz2)) if len(nz2) else float('nan'):.1f} |")
+        for fp in ("none", "correct"):
+            rc = cfg.registration.model_copy(update={"footprint": fp})
+            m = slice(max(0, k - cfg.map_frames), k)
+            reg = register(pts[k], make_target(np.vstack(pts[m]), rc, origins_m=np.vstack(org[m])), rc, org[k])
+            U, S = reg.observed_projection()
+            nz2 = (U.T @ reg.delta) ** 2 / S
+            print(f"| {k} | {len(pts[k])} | {fp} | {reg.n_observed} | {reg.converged} | {' / '.join(f'{1e3 * v:.1f}' for v in reg.delta[:3])} | "
+                  f"{' / '.join(f'{1e3 * v:.2f}' for v in reg.delta[3:])} | {float(np.mean(nz2)) if len(nz2) else float('nan'):.1f} |")
 
 
 def main(argv=None) -> int:

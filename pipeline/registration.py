@@ -28,7 +28,9 @@ fraction f times it early by Δr = (√(s² + σ_b²) − s)·√(−2 ln f) (do
 The point then lies Δr |n·u| off the surface along its normal (u the beam direction), toward the
 sensor. With each point's sensor origin given (source: `source_origins_m`; target: `make_target(...,
 origins_m=)`), every pair's residual is corrected by the predicted offset of both its points, and the
-prediction² is added to the pair's variance (`footprint: correct`; `variance`: the variance only). On
+prediction² is added to the pair's variance (`footprint: correct`; `variance`: the variance only); the
+incidence is taken from the source's own PCA normals. Only between two measured clouds: a target
+without origins (a surveyed model) leaves the registration as it was. On
 hdt1b the uncorrected offsets are what biased the registration laterally: the grazing surfaces that
 carry the lateral information (the van gaps' side faces, the hemisphere flanks) are all seen from the
 track side, and their offset grows with the range (docs/pipeline.md).
@@ -195,13 +197,17 @@ def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig,
     S0 = S0[finite]
     fp = cfg.footprint != "none" and cfg.beam_divergence_mrad > 0
     u_src, r_src = _beams(S0, None if (source_origins_m is None or not fp) else np.asarray(source_origins_m, float)[finite])
+    # the model acts between two measured clouds only (a target made with origins): onto a surveyed model
+    # (lidar_trn) the one-sided correction of the first-order model is not cancelled by the map's, and on
+    # hdt1b it over-corrected the domes that carry the lateral information (docs/pipeline.md)
     fp_tgt = fp and target.beam_dirs is not None
+    if not fp_tgt:
+        u_src = r_src = None
     n_src = None
-    if u_src is not None and fp_tgt and len(S0) >= 3:
-        # the incidence of both points of a pair onto a map of measured points is taken from the registered
-        # frame's own normals (PCA, as the map's): it is the nearer and denser cloud when approaching, and a
-        # sparse map's normal straddling two faces misjudges a grazing incidence, where the bias is steepest
-        # in it. Onto a surveyed model the model's exact normal is used.
+    if u_src is not None and len(S0) >= 3:
+        # the incidence of both points of a pair is taken from the registered frame's own normals (PCA, as
+        # the map's): it is the nearer and denser cloud when approaching, and a sparse map's normal
+        # straddling two faces misjudges a grazing incidence, where the bias is steepest in it
         n_src, _ = estimate_normals(S0, cfg.normal_neighbours)
     c = S0.mean(axis=0) if len(S0) else np.zeros(3)
     L = float(np.sqrt(np.mean(np.sum((S0 - c) ** 2, axis=1)))) if len(S0) else 1.0
