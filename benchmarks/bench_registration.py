@@ -45,13 +45,15 @@ def _frames_from_run(root: str):
     # the IMU-only history at its output rate (the filter deskews with its own 400 Hz history)
     C, p = nav.rotation.as_matrix(), nav.position_m
     t_l = lid[chain.LIDAR_T]
-    frames = [deskew(t_l[i], lid["points_l_m"][i], nav.t, C, p, T_imu_lidar) for _, i in frame_slices(t_l, lid["frame"])
-              if len(i) >= cfg.lidar_nav.min_returns]
+    sl = [i for _, i in frame_slices(t_l, lid["frame"]) if len(i) >= cfg.lidar_nav.min_returns]
+    frames = [deskew(t_l[i], lid["points_l_m"][i], nav.t, C, p, T_imu_lidar) for i in sl]
+    # the LIDAR origin at each fire time (lidar_nav's footprint model needs each return's beam)
+    origins = [deskew(t_l[i], np.zeros((len(i), 3)), nav.t, C, p, T_imu_lidar) for i in sl]
     sv = pio.read_survey(run)
     bc, hm = sv.select("board_corner"), sv.select("hemisphere")
     P, N = survey_model(bc.id, bc.xyz_m, hm.xyz_m, hm.radius_m, ss.T_mrf_bench.translation_m,
                         cfg.lidar_nav.model_spacing_m)
-    return frames, model_target(P, N), run, cfg
+    return frames, origins, model_target(P, N), run, cfg
 
 
 def _frames_synthetic():
@@ -60,7 +62,9 @@ def _frames_synthetic():
     t, frame, pts = scan(8.6, 4)
     th = np.arange(8.5, 10.8, 1 / 400)
     p_h, C_h = _history(th)
-    return [deskew(t[i], pts[i], th, C_h, p_h, Pose.identity()) for _, i in frame_slices(t, frame)], _model()
+    sl = [i for _, i in frame_slices(t, frame)]
+    return ([deskew(t[i], pts[i], th, C_h, p_h, Pose.identity()) for i in sl],
+            [deskew(t[i], np.zeros((len(i), 3)), th, C_h, p_h, Pose.identity()) for i in sl], _model())
 
 
 def _small_gicp(frames):
@@ -84,21 +88,24 @@ def _small_gicp(frames):
 
 def main(argv: list[str]) -> None:
     if argv:
-        frames, model, run, cfg = _frames_from_run(argv[0])
+        frames, origins, model, run, cfg = _frames_from_run(argv[0])
     else:
-        (frames, model), run, cfg = _frames_synthetic(), None, PipelineConfig()
-    rc = cfg.lidar_nav.registration
+        (frames, origins, model), run, cfg = _frames_synthetic(), None, PipelineConfig()
     print(f"{len(frames)} frames, {np.mean([len(f) for f in frames]):.0f} returns each on average")
-    for label, target_of in (("scan-to-map (lidar_aided)", None), ("onto the surveyed model (lidar_trn)", model)):
+    for label, target_of, rc in (
+            ("scan-to-map (lidar_aided)", None, cfg.lidar_nav.registration),
+            ("scan-to-map, footprint model off", None, cfg.lidar_nav.registration.model_copy(update={"footprint": "none"})),
+            ("onto the surveyed model (lidar_trn)", model, cfg.lidar_nav.registration)):
         print(label)
         tt, ti = [], []
         for k in range(1, len(frames)):
             t0 = time.perf_counter()
             m = frames[max(0, k - cfg.lidar_nav.map_frames):k]  # the map frames, labelled as the clone model does
             tg = target_of if target_of is not None else make_target(
-                np.vstack(m), rc, np.concatenate([np.full(len(f), j) for j, f in enumerate(m)]))
+                np.vstack(m), rc, np.concatenate([np.full(len(f), j) for j, f in enumerate(m)]),
+                origins_m=np.vstack(origins[max(0, k - cfg.lidar_nav.map_frames):k]))
             t1 = time.perf_counter()
-            reg = register(frames[k], tg, rc)
+            reg = register(frames[k], tg, rc, origins[k])
             t2 = time.perf_counter()
             tt.append(t1 - t0)
             ti.append(t2 - t1)
@@ -113,14 +120,15 @@ def main(argv: list[str]) -> None:
         lid = pio.read_lidar(run)
         ss, al, sv = pio.read_run_sled_survey(run), pio.read_measured_alignment(run), pio.read_survey(run)
         print(f"load average {os.getloadavg()[0]:.1f} (2 cores); the whole filter, median of 3:")
-        for name in ("lidar_aided", "lidar_trn"):
+        off = PipelineConfig(lidar_nav={"registration": {"footprint": "none"}})
+        for name, c, note in (("lidar_aided", cfg, ""), ("lidar_aided", off, " (footprint model off)"), ("lidar_trn", cfg, "")):
             wall, cpu = [], []
             for _ in range(3):
                 t0, c0 = time.perf_counter(), time.process_time()
-                chain.lidar_navigation(name, t_imu, dth, dv, lid, sv, ss, al, cfg)
+                chain.lidar_navigation(name, t_imu, dth, dv, lid, sv, ss, al, c)
                 wall.append(time.perf_counter() - t0)
                 cpu.append(time.process_time() - c0)
-            print(f"{name} whole filter: {np.median(wall):.2f} s wall, {np.median(cpu):.2f} s CPU")
+            print(f"{name}{note} whole filter: {np.median(wall):.2f} s wall, {np.median(cpu):.2f} s CPU")
 
 
 if __name__ == "__main__":
