@@ -8,6 +8,7 @@ y up, z along track), attitude RMS, frames fed.
     python benchmarks/lidar_nav_budget.py RUN NF [--only 0,7] [--json FILE]
     python benchmarks/lidar_nav_budget.py RUN NF --imu-sources         # which IMU error dominates
     python benchmarks/lidar_nav_budget.py RUN NF --registration-error  # ICP's own error per frame
+    python benchmarks/lidar_nav_budget.py RUN NF --footprint-diagnosis [NF2 ...]  # why (noise-free runs)
 
 RUN: an hdt1b run (`hdtsim run hdt1b --seed 1 --stages target,simulate,scan --out RUN`); NF: the same seed
 with the IMU errors and LIDAR noise off (`... --set instruments.imu.errors_on=false --set lidar.noise=false
@@ -210,6 +211,56 @@ def registration_error(R) -> None:
                   f"{' / '.join(f'{1e3 * v:.2f}' for v in reg.delta[3:])} | {float(np.mean(nz2)) if len(nz2) else float('nan'):.1f} |")
 
 
+def footprint_diagnosis(roots: list[str]) -> None:
+    """The experiments behind the footprint model (docs/pipeline.md, "Error budget"), on noise-free runs:
+    each return re-ranged to its pulse's exact boresight range (truth/lidar_truth.parquet) and placed with
+    the exact pose must land on the truth hit point (placement check); then frames 5.. registered onto
+    their `map_frames` exact predecessors with the returns, with the exact boresight points of the same
+    pulses, with only the returns whose range error exceeds 2 cm replaced by their exact points, and with
+    the footprint model; printed: the lateral (x) correction's mean / RMS over all frame pairs (mm)."""
+    from hdtsim.core.lidar_schema import LIDAR_FILE, LIDAR_SCHEMA, LIDAR_TRUTH_FILE, LIDAR_TRUTH_SCHEMA
+    from hdtsim.core.schemas import read_table
+    from hdtsim.pipeline.lidar_nav import frame_slices
+    from hdtsim.pipeline.registration import make_target, register
+    cfg = PipelineConfig().lidar_nav
+    none = cfg.registration.model_copy(update={"footprint": "none"})
+    rows: dict[str, list[float]] = {}
+    for root in roots:
+        X = load(root)
+        L = read_table(X.run.root / LIDAR_FILE, LIDAR_SCHEMA)
+        T = read_table(X.run.root / LIDAR_TRUTH_FILE, LIDAR_TRUTH_SCHEMA)
+        k = np.searchsorted(T["pulse"], L["pulse"])
+        T_bl = X.align_exact.poses["lidar"]
+        t = L["t_s"]
+        Pl = np.column_stack([L["x_l_m"], L["y_l_m"], L["z_l_m"]])
+        Rb, pb = X.exact.rotation_at(t), X.exact.position_at(t)
+        ret = Rb.apply(T_bl.apply(Pl)) + pb
+        org = Rb.apply(np.tile(T_bl.translation_m, (len(t), 1))) + pb
+        with np.errstate(invalid="ignore"):
+            exact = Rb.apply(T_bl.apply(Pl / np.linalg.norm(Pl, axis=1, keepdims=True) * T["hit_range_m"][k][:, None])) + pb
+        ok = np.all(np.isfinite(exact), axis=1)
+        hit = np.column_stack([T["hit_x_mrf_m"], T["hit_y_mrf_m"], T["hit_z_mrf_m"]])[k]
+        print(f"{root}: exact boresight points vs truth hit points: max {np.abs(exact[ok] - hit[ok]).max():.1e} m")
+        big = ok & (np.abs(L["range_m"] - T["hit_range_m"][k]) > 0.02)
+        oracle = ret.copy()
+        oracle[big] = exact[big]
+        fr = [i[ok[i]] for _, i in frame_slices(t, L["frame"]) if len(i) >= cfg.min_returns]
+        for label, P, rc, with_org in (("returns (footprint model off)", ret, none, False),
+                                       ("exact boresight points of the same pulses", exact, none, False),
+                                       ("returns, those > 2 cm off in range replaced by exact points", oracle, none, False),
+                                       ("returns with the footprint model", ret, cfg.registration, True)):
+            for j in range(5, len(fr)):
+                m = np.concatenate(fr[max(0, j - cfg.map_frames):j])
+                reg = register(P[fr[j]], make_target(P[m], rc, origins_m=org[m] if with_org else None), rc,
+                               org[fr[j]] if with_org else None)
+                rows.setdefault(label, []).append(1e3 * reg.delta[0])
+    print(f"| registration of frames 5.. onto their exact predecessors ({len(roots)} run(s), "
+          f"{len(next(iter(rows.values())))} frame pairs) | x mean (mm) | x RMS (mm) |")
+    print("|---|---|---|")
+    for label, v in rows.items():
+        print(f"| {label} | {np.mean(v):+.2f} | {np.sqrt(np.mean(np.square(v))):.2f} |")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run")
@@ -219,7 +270,12 @@ def main(argv=None) -> int:
     ap.add_argument("--imu-sources", action="store_true", help="only the IMU-alone error of each IMU error alone")
     ap.add_argument("--registration-error", action="store_true",
                     help="only the registration's own error per frame (exact deskew, exact map; RUN's and NF's LIDAR)")
+    ap.add_argument("--footprint-diagnosis", nargs="*", default=None, metavar="NF2",
+                    help="only the footprint experiments on NF (and these further noise-free runs)")
     a = ap.parse_args(argv)
+    if a.footprint_diagnosis is not None:
+        footprint_diagnosis([a.nf, *a.footprint_diagnosis])
+        return 0
     R, NF = load(a.run), load(a.nf)
     if a.imu_sources:
         imu_sources(R, NF)
