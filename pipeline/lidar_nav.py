@@ -7,7 +7,9 @@ Per frame k (its returns s_L at their own fire times t):
 1. deskew: every return is placed in the MRF with the filter's own propagated pose at its fire time
    (the history the filter has integrated since the last update, interpolated between IMU records:
    position linearly, attitude by slerp): p = C(t) (R_imu_L s_L + t_imu_L) + p_imu(t). The sled moves
-   ~60 m in a frame, so without this a frame would be smeared along the track;
+   ~60 m in a frame, so without this a frame would be smeared along the track. The LIDAR's origin at
+   each fire time is deskewed the same way (s_L = 0) and kept with the point (moved with the map frame
+   it belongs to): the registration's footprint model needs each return's beam (pipeline/registration.py);
 2. register the deskewed frame onto the map — the last `map_frames` frames, each as it was registered
    (pipeline/registration.py: point-to-plane ICP about the frame's centroid c, solved only in the
    observed eigen-directions of its information matrix);
