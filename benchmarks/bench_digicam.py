@@ -116,13 +116,74 @@ def parts(repeat: int) -> None:
         shutil.rmtree(out.parent, ignore_errors=True)
 
 
+def cast(repeat: int, batches: int) -> None:
+    """The hdt1b digicam's casts with and without the sphere cull (DigicamRenderer.CULL): `batches`
+    batches of frames spread over the run, each cast both ways `repeat` times, interleaved; per way
+    the rays cast, the hits (which must be the same, index for index) and the median process CPU and
+    wall of a pass over the batches."""
+    from hdtsim.campaign import runner
+    from hdtsim.campaign.scenario import load_scenario
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.render import digicam as dg
+    from hdtsim.render import digicam_simulate as ds
+    from hdtsim.render.camera_model import CameraModel
+    from hdtsim.render.scene import build_scene
+
+    sc = load_scenario("hdt1b")
+    run = RunDir(Path(tempfile.mkdtemp()) / "run").create()
+    ctx = runner.RunContext(sc, run)
+    runner._stage_target(ctx)
+    runner._stage_simulate(ctx)
+    dcfg, m = sc.digicam, ctx.motion
+    poses = ds.sled_pose_fn(m.trajectory, m.alignment)
+    cam = CameraModel.from_config(dcfg.camera)
+    lights = dg.light_table(ctx.target.truth, sc.target)
+    r = dg.DigicamRenderer(build_scene(ctx.target.scene, hemisphere_mode="analytic"), cam, lights, dcfg.sampling, dcfg.psf)
+    wz = float(ctx.target.truth.t_mrf_wall_m[2])
+    ft = ds.frame_times(dcfg, ctx.led_t_s, (m.trajectory.t_start_s, m.trajectory.t_end_s),
+                        lambda t: poses(t)[1][:, 2] > wz + dcfg.sequence.stop_after_wall_m, np.random.default_rng(0))
+    nb = dcfg.sampling.batch_frames
+    starts = np.linspace(0, len(ft.t_exposure_start_s) - nb, batches).astype(int)
+    plans = [r.plan(poses, ft.t_exposure_start_s[k:k + nb], ft.exposure_s) for k in starts]
+    n_cast = {True: 0, False: 0}
+    hits, wall, cpu = {}, {True: [], False: []}, {True: [], False: []}
+    for rep in range(repeat + 1):  # the first pass compiles the kernels (untimed)
+        for cull in (False, True):
+            r.CULL = cull
+            w0, c0 = time.perf_counter(), _cpu()
+            for b, p in enumerate(plans):
+                sel = np.arange(len(p["n"]))
+                hits[cull, b] = r._cast_windows(p, sel)
+                if rep == 0:
+                    if cull:
+                        _, _, keep = r.window_rays(p, sel, cull=True)
+                        n_cast[cull] += int(np.count_nonzero(np.asarray(keep)))
+                    else:
+                        n_cast[cull] += int((p["nu"] * p["nv"]).sum())
+            if rep:
+                wall[cull].append(time.perf_counter() - w0)
+                cpu[cull].append(_cpu() - c0)
+    same = all(np.array_equal(hits[True, b], hits[False, b]) for b in range(len(plans)))
+    n_hit = sum(len(hits[True, b]) for b in range(len(plans)))
+    print(f"{len(plans)} batches of {nb} frames, {n_hit} hits, the same with and without the cull: {same}; "
+          f"load {os.getloadavg()[0]:.2f}")
+    for cull in (False, True):
+        print(f"  cull {str(cull):5s}: {n_cast[cull]:9d} rays cast, median CPU {np.median(cpu[cull]):.3f} s "
+              f"[{min(cpu[cull]):.3f}-{max(cpu[cull]):.3f}], wall {np.median(wall[cull]):.3f} s over {repeat} passes")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--spp", type=int, default=256, help="spp of the mi.render reference")
     ap.add_argument("--parts", action="store_true", help="time the parts of the hdt1b digicam stage (--repeat times)")
+    ap.add_argument("--cast", action="store_true", help="hdt1b casts with and without the sphere cull (--repeat passes)")
+    ap.add_argument("--batches", type=int, default=8, help="with --cast: batches of frames spread over the run")
     args = ap.parse_args()
+    if args.cast:
+        cast(args.repeat, args.batches)
+        return
     if args.parts:
         parts(args.repeat)
         return

@@ -101,6 +101,15 @@ class DigicamRenderer:
 
     MAX_RAYS_PER_CAST = 6_000_000
     COARSE_STEP_PX = 8  # the coarse direction grid that clips oversized windows
+    # a lattice ray is traced only if it passes within radius * (1 + CULL_REL) + CULL_ABS_M of its
+    # light's sphere centre (tested in float64 on the float32 ray Mitsuba gets), and only up to the
+    # sphere's far side: a ray farther out cannot meet the sphere (Mitsuba intersects spheres in float64
+    # on the LLVM backend; the margin covers the float32 rounding of the scene's sphere centre and
+    # radius many times over), so the hits, and the images, are those of tracing every lattice ray to
+    # infinity (test), with 43 % of hdt1b's lattice rays traced
+    CULL = True
+    CULL_REL = 1e-2
+    CULL_ABS_M = 1e-4
 
     def __init__(self, bundle, cam: CameraModel, lights: LightTable, sampling_cfg, psf_cfg):
         self.cam = cam
@@ -116,6 +125,17 @@ class DigicamRenderer:
             self.light_of_shape[sel] = j
             if len(sel):
                 self.shape_of_light[j] = sel[0]
+        # each light's analytic sphere in the render frame (float64), as the scene holds it: a lattice
+        # ray that passes farther from it than its radius (plus CULL_MARGIN) cannot meet it and is not
+        # cast (`_cast_windows`); a light that is no analytic sphere (mesh mode) is never culled
+        self.light_sphere = np.zeros((len(lights.ids), 4))
+        self.light_sphere[:, 3] = np.inf
+        parts = {p.part_id: p for p in bundle.model.parts} if bundle.model is not None else {}
+        for j, pid in enumerate(bundle.light_part_ids):
+            part = parts.get(int(pid))
+            if part is not None and part.analytic(bundle.hemisphere_mode) and part.sphere_center_mrf_m is not None:
+                self.light_sphere[j, :3] = np.asarray(part.sphere_center_mrf_m, float) - bundle.origin_mrf_m
+                self.light_sphere[j, 3] = float(part.sphere_radius_m)
         self.radiance_of_shape = np.zeros(n_shapes + 1)  # last slot: a miss (index -1)
         ok = self.light_of_shape >= 0
         self.radiance_of_shape[:n_shapes][ok] = lights.radiance_w_per_m2_sr[self.light_of_shape[ok]]
@@ -272,11 +292,12 @@ class DigicamRenderer:
                 "nv": np.ones(len(k), np.int64), "small": small.ravel()[fb][k], "weight": weight[k]}
 
     # ------------------------------------------------------------------ casting
-    def window_rays(self, p: dict, sel: np.ndarray):
+    def window_rays(self, p: dict, sel: np.ndarray, cull: bool = False):
         """The lattice rays (a Dr.Jit Ray3f in the render frame, window-major, lattice row-major) of
         windows `sel` of a plan, and per ray the scene shape index of its window's light. A ray reads
         its window's (run's) parameters and, through the run's box, the box's (lattice origin and
-        spacing, pose, light)."""
+        spacing, pose, light). With `cull`, also per ray whether it can meet its light's sphere
+        (a Dr.Jit Bool; see CULL): (ray, want, keep)."""
         mi, dr = self.caster.mi, self.caster.dr
         counts = (p["nu"][sel] * p["nv"][sel]).astype(np.int64)
         N = int(counts.sum())
@@ -323,8 +344,29 @@ class DigicamRenderer:
         d = mi.Vector3f(r[0] * x + r[1] * y + r[2], r[3] * x + r[4] * y + r[5], r[6] * x + r[7] * y + r[8])
         o = p["t"][boxes] - self.caster.origin_mrf_m
         org = mi.Point3f(gatb(Fl(o[:, 0])), gatb(Fl(o[:, 1])), gatb(Fl(o[:, 2])))
-        want = gatb(mi.Int32(self.shape_of_light[p["light"][sel][first]].astype(np.int32)))
-        return mi.Ray3f(org, dr.normalize(d)), want
+        lights = p["light"][sel][first]
+        want = gatb(mi.Int32(self.shape_of_light[lights].astype(np.int32)))
+        ray = mi.Ray3f(org, dr.normalize(d))
+        if not cull:
+            return ray, want
+        # the cull test (float64): squared distance of the light's centre from the ray's line
+        sph = self.light_sphere[lights]
+        reach = sph[:, 3] * (1.0 + self.CULL_REL) + self.CULL_ABS_M
+        F64 = lambda a: mi.Float64(np.ascontiguousarray(a, np.float64))  # noqa: E731
+        wx = gatb(F64(sph[:, 0])) - mi.Float64(ray.o.x)
+        wy = gatb(F64(sph[:, 1])) - mi.Float64(ray.o.y)
+        wz = gatb(F64(sph[:, 2])) - mi.Float64(ray.o.z)
+        dx, dy, dz = mi.Float64(ray.d.x), mi.Float64(ray.d.y), mi.Float64(ray.d.z)
+        wd = wx * dx + wy * dy + wz * dz
+        perp2 = (wx * wx + wy * wy + wz * wz) - wd * wd / (dx * dx + dy * dy + dz * dz)
+        R = gatb(F64(np.where(np.isfinite(reach), reach, 1e300)))
+        keep = perp2 <= dr.square(R)
+        # and nothing beyond the sphere's far side can make a ray a hit of its own light (its first
+        # hit is the light or something in front of it): the ray ends there, so Embree prunes the
+        # wall and boards behind the light (the first hit in front of maxt is unchanged)
+        tfar = mi.Float((wd / dr.sqrt(dx * dx + dy * dy + dz * dz) + R) * (1.0 + 1e-6) + 1e-3)
+        ray.maxt = dr.minimum(tfar, ray.maxt)
+        return ray, want, keep
 
     def _cast_windows(self, p: dict, sel: np.ndarray) -> np.ndarray:
         """Cast the lattice rays of windows `sel` (one Dr.Jit wavefront); return the flat ray index
@@ -332,11 +374,16 @@ class DigicamRenderer:
         mi, dr = self.caster.mi, self.caster.dr
         if int((p["nu"][sel] * p["nv"][sel]).sum()) == 0:
             return np.zeros(0, np.int64)
-        ray, want = self.window_rays(p, sel)
         # coherent: the lattice rays of a window are neighbours (Embree's coherent traversal; the
         # same first hits, 10-20 % less time on the 2-core machine, docs/digicam.md)
-        pint = self.caster.scene.ray_intersect_preliminary(ray, coherent=True)
-        hit = mi.Bool(pint.is_valid()) & (mi.Int32(pint.shape_index) == want)
+        if not self.CULL:
+            ray, want = self.window_rays(p, sel)
+            pint = self.caster.scene.ray_intersect_preliminary(ray, coherent=True)
+            hit = mi.Bool(pint.is_valid()) & (mi.Int32(pint.shape_index) == want)
+        else:  # only the rays that can meet their light are traced (inactive lanes cost Embree nothing)
+            ray, want, keep = self.window_rays(p, sel, cull=True)
+            pint = self.caster.scene.ray_intersect_preliminary(ray, coherent=True, active=keep)
+            hit = keep & mi.Bool(pint.is_valid()) & (mi.Int32(pint.shape_index) == want)
         idx = np.asarray(dr.compress(hit), dtype=np.int64)
         if len(idx) > 1 and not (np.diff(idx) > 0).all():  # the summation order must not depend on threads
             idx.sort()

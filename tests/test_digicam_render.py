@@ -274,3 +274,36 @@ def test_background_noise_has_the_exact_law():
         dn = ex.digitize(img2, dcfg.exposure, rng)
         hist2 += np.bincount(dn[:, 60:].ravel(), minlength=256)
     assert_counts(hist2, pmf, alpha=a2, what="dN of the dark pixels (own draws)")
+
+
+def test_sphere_cull_gives_the_images_of_every_lattice_ray(small):
+    """The cull (DigicamRenderer.CULL: trace only the lattice rays that pass within the light's sphere,
+    and only to its far side) leaves the hits, and so the images, bit for bit those of tracing every
+    lattice ray to infinity: far sub-pixel lights, near resolved ones, moving lights with sub-frames,
+    a pole light in front of wall lights; and it traces fewer rays (62-43 % of the lattice rays here and in hdt1b)."""
+    dcfg, cam, r = _setup(small, scale=0.5)
+    mi, dr = r.caster.mi, r.caster.dr
+    for z0, exp_s in ((-300.0, 1e-3), (60.0, 1e-3), (150.0, 0.01)):
+        poses = straight_poses(z0=z0)
+        t0s = np.array([0.0, 0.02])
+        imgs = {}
+        for cull in (False, True):
+            r.CULL = cull
+            try:
+                imgs[cull] = r.render_exposures(poses, t0s, exp_s)
+            finally:
+                r.CULL = True
+        for (a, na, ra), (b, nb, rb) in zip(imgs[False], imgs[True]):
+            assert ra == rb and (na == nb).all()
+            assert np.array_equal(a.binned, b.binned) and np.array_equal(a.core, b.core)
+        assert sum(float(i.binned.sum() + i.core.sum()) for i, _, _ in imgs[True]) > 0  # lights are seen
+        p = r.plan(poses, t0s, exp_s)
+        sel = np.arange(len(p["n"]))
+        _, _, keep = r.window_rays(p, sel, cull=True)
+        traced = int(np.count_nonzero(np.asarray(keep)))
+        assert traced < 0.8 * int((p["nu"] * p["nv"]).sum())
+        # every hit of the full cast is a traced ray
+        ray, want = r.window_rays(p, sel)
+        pi = r.caster.scene.ray_intersect_preliminary(ray, coherent=True)
+        hit = np.asarray(mi.Bool(pi.is_valid()) & (mi.Int32(pi.shape_index) == want))
+        assert hit.any() and not (hit & ~np.asarray(keep)).any()
