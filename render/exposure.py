@@ -69,17 +69,50 @@ def apply_psf(image: np.ndarray, psf_cfg, core_done: np.ndarray | None = None) -
     return out
 
 
+def _psf_reach(psf_cfg) -> int:
+    """How far (pixels) the PSF (core, then halo) carries a non-zero pixel: apply_psf's padding."""
+    rc = len(_gauss_kernel(psf_cfg.core_sigma_px)) // 2
+    rh = len(_gauss_kernel(psf_cfg.halo_sigma_px)) // 2 if psf_cfg.halo_fraction > 0 else 0
+    return rc + rh
+
+
+def _union_box(images, pad: int) -> tuple[slice, slice] | None:
+    """The bounding box of the pixels non-zero in any of `images` (H x W, None skipped), grown by pad."""
+    rows = cols = None
+    for img in images:
+        if img is None:
+            continue
+        r, c = img.any(axis=1), img.any(axis=0)
+        rows, cols = (r, c) if rows is None else (rows | r, cols | c)
+    if rows is None or not rows.any():
+        return None
+    return _nonzero_box(np.outer(rows, cols), pad)
+
+
 def expected_electrons(radiance, cam, exp_cfg, psf_cfg, extra_e: np.ndarray | None = None) -> np.ndarray:
     """Mean collected electrons per pixel (before saturation) of a render.digicam.RadianceImage (or a
-    plain H x W mean-radiance image), plus `extra_e` electrons (the LED) through the same PSF."""
+    plain H x W mean-radiance image), plus `extra_e` electrons (the LED) through the same PSF.
+
+    The arithmetic runs on the bounding box of the non-zero inputs grown by the PSF's reach (outside it
+    every pixel is the dark charge): apply_psf then finds, inside that box, the same non-zero box of
+    the electrons, grown and clipped the same way, as on the whole image, so it filters the same
+    array and the result is the whole-image computation's, bit for bit (test)."""
     k = np.float32(electrons_per_radiance_s(cam, exp_cfg) * exp_cfg.exposure_s)
+    dark = np.float32(exp_cfg.dark_current_e_per_s * exp_cfg.exposure_s)
     if hasattr(radiance, "binned"):
-        binned, core = radiance.binned * k, radiance.core * k
+        binned, core = radiance.binned, radiance.core
     else:
-        binned, core = np.asarray(radiance, np.float32) * k, None
+        binned, core = np.asarray(radiance, np.float32), None
+    box = _union_box([binned, core, extra_e], _psf_reach(psf_cfg))
+    out = np.full(binned.shape, dark, np.float32)
+    if box is None:  # nothing lit: the PSF of zeros is zeros
+        return out
+    b = binned[box] * k
+    c = core[box] * k if core is not None else None
     if extra_e is not None:
-        binned = binned + extra_e
-    return apply_psf(binned, psf_cfg, core) + np.float32(exp_cfg.dark_current_e_per_s * exp_cfg.exposure_s)
+        b = b + extra_e[box]
+    out[box] = apply_psf(b, psf_cfg, c) + dark
+    return out
 
 
 def _dn(e: np.ndarray, exp_cfg) -> np.ndarray:

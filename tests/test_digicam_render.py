@@ -307,3 +307,34 @@ def test_sphere_cull_gives_the_images_of_every_lattice_ray(small):
         pi = r.caster.scene.ray_intersect_preliminary(ray, coherent=True)
         hit = np.asarray(mi.Bool(pi.is_valid()) & (mi.Int32(pi.shape_index) == want))
         assert hit.any() and not (hit & ~np.asarray(keep)).any()
+
+
+def test_expected_electrons_on_the_lit_box_equal_the_whole_image(small):
+    """expected_electrons works on the box of the non-zero inputs grown by the PSF's reach: the same
+    electrons, bit for bit, as the camera equation, the PSF and the dark charge over the whole image
+    (far and near lights, the LED, a plain radiance image, an all-dark one, a light at the image edge)."""
+    dcfg, cam, r = _setup(small, scale=0.5)
+    exp_cfg, psf = dcfg.exposure, dcfg.psf
+    k = np.float32(ex.electrons_per_radiance_s(cam, exp_cfg) * exp_cfg.exposure_s)
+    dark = np.float32(exp_cfg.dark_current_e_per_s * exp_cfg.exposure_s)
+    cases = []
+    for z0 in (-200.0, 60.0):
+        rad, _, _ = r.exposure_radiance(straight_poses(z0=z0), 0.0, exp_cfg.exposure_s)
+        cases.append((rad, ex.led_electrons(cam, exp_cfg, dcfg.led, 0.5)))
+        cases.append((rad, None))
+    edge = np.zeros((cam.height_px, cam.width_px), np.float32)
+    edge[0, -1], edge[5, 3] = 30.0, 2.0
+    cases += [(edge, None), (np.zeros_like(edge), None)]
+    lit = 0
+    for rad, led in cases:
+        got = ex.expected_electrons(rad, cam, exp_cfg, psf, led)
+        if hasattr(rad, "binned"):
+            binned, core = rad.binned * k, rad.core * k
+        else:
+            binned, core = rad * k, None
+        if led is not None:
+            binned = binned + led
+        want = ex.apply_psf(binned, psf, core) + dark
+        assert got.dtype == np.float32 and np.array_equal(got, want)
+        lit += int((got > dark).any())
+    assert lit == len(cases) - 1
