@@ -156,11 +156,14 @@ def render_board_radiance(cam: CameraModel, cal_cfg, view: BoardView, samples_ax
     o_board = -R_bc @ np.asarray(view.t_cam_board_m, float)
     # only the pixels that can see the board are cast (about half of a view): the others' rays all
     # miss it and their mean radiance is exactly 0, as a cast would give
-    kept = np.flatnonzero(board_pixels(grid, R_bc, o_board, cal_cfg, W, H)) if cull else np.arange(W * H)
+    if cull:
+        mask = board_outline_pixels(cam, R_bc, o_board, cal_cfg)
+        kept = np.flatnonzero(board_pixels(grid, R_bc, o_board, cal_cfg, W, H) if mask is None else mask)
+    else:
+        kept = np.arange(W * H)
     if not len(kept):  # no pixel sees the board: every ray would miss it
         return np.zeros((H, W), np.float32)
     N = len(kept) * S
-    Fl = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))  # noqa: E731
     idx = dr.arange(mi.UInt32, N)
     kp = idx // S
     sub = idx - kp * S
@@ -169,7 +172,7 @@ def render_board_radiance(cam: CameraModel, cal_cfg, view: BoardView, samples_ax
     su = sub - sv * n
     du = (mi.Float(su) + 0.5) / n - 0.5
     dv = (mi.Float(sv) + 0.5) / n - 0.5
-    g = [Fl(grid.xy0[:, 0]), Fl(grid.xy0[:, 1])] + [Fl(grid.J[:, k]) for k in range(4)]
+    g = grid.drjit_arrays()
     x = dr.gather(mi.Float, g[0], pix) + dr.gather(mi.Float, g[2], pix) * du + dr.gather(mi.Float, g[4], pix) * dv
     y = dr.gather(mi.Float, g[1], pix) + dr.gather(mi.Float, g[3], pix) * du + dr.gather(mi.Float, g[5], pix) * dv
     r = [dr.opaque(mi.Float, float(R_bc[a, c])) for a in range(3) for c in range(3)]
@@ -210,6 +213,41 @@ def board_pixels(grid: RayGrid, R_bc: np.ndarray, o_board: np.ndarray, cal_cfg, 
     hit = (t > 0) & (np.abs(px) <= hw) & (np.abs(py) <= hh)
     mask = hit.reshape(H, W).astype(np.uint8)
     return cv2.dilate(mask, np.ones((5, 5), np.uint8)).astype(bool)
+
+
+OUTLINE_SAMPLES = 64  # points a board edge for the outline mask
+
+
+def board_outline_pixels(cam: CameraModel, R_bc: np.ndarray, o_board: np.ndarray, cal_cfg) -> np.ndarray | None:
+    """(H, W) bool: a superset of board_pixels' mask at a fraction of its cost. The outline of the
+    board's rectangle grown by 1 % (OUTLINE_SAMPLES points an edge) is projected through the lens
+    (the forward model, whose exact inverse board_pixels casts) and filled: the pixels whose centre
+    ray meets the grown rectangle are those inside the projected outline; the chords between outline
+    points stray from the curved image of an edge by < 0.01 px, and the mask is grown by 3 pixels,
+    one more than board_pixels' 2 (rasterisation and chords), so it keeps every pixel board_pixels
+    keeps (test) plus a ring about one pixel wide. None where the outline does not lie wholly in front of the
+    camera within the radius out to which the distortion is checked monotonic (CameraConfig: 1.2 x
+    the image corner's): use board_pixels there."""
+    W, H = cam.width_px, cam.height_px
+    hw = 0.5 * cal_cfg.square_m * (cal_cfg.squares_x + 1) * 1.01
+    hh = 0.5 * cal_cfg.square_m * (cal_cfg.squares_y + 1) * 1.01
+    s = np.linspace(-1.0, 1.0, OUTLINE_SAMPLES, endpoint=False)
+    x = np.concatenate([s * hw, np.full_like(s, hw), -s * hw, np.full_like(s, -hw)])
+    y = np.concatenate([np.full_like(s, -hh), s * hh, np.full_like(s, hh), -s * hh])
+    R_cb = np.asarray(R_bc, float).T
+    p_cam = np.stack([x, y, np.zeros_like(x)], axis=1) @ R_cb.T - R_cb @ np.asarray(o_board, float)
+    z = p_cam[:, 2]
+    if not (z > 1e-6 * np.linalg.norm(p_cam, axis=1)).all():
+        return None
+    r = np.hypot(p_cam[:, 0] / z, p_cam[:, 1] / z)
+    r_corner = np.hypot((W / 2 + 1) / cam.fx, (H / 2 + 1) / cam.fy)
+    if r.max() > 1.2 * r_corner:
+        return None
+    uv, _ = cam.project_camera(p_cam)
+    mask = np.zeros((H, W), np.uint8)
+    pts = np.round(uv * 16).astype(np.int32).reshape(1, -1, 2)  # 4 fractional bits (shift=4)
+    cv2.fillPoly(mask, pts, 1, lineType=cv2.LINE_8, shift=4)
+    return cv2.dilate(mask, np.ones((7, 7), np.uint8)).astype(bool)
 
 
 def render_calibration_images(cam: CameraModel, dcfg, seed_rng_views: np.random.Generator,

@@ -165,6 +165,19 @@ class RayGrid:
             _GRIDS[key] = grid
         return grid
 
+    def drjit_arrays(self) -> list:
+        """x', y' and the four Jacobian columns as Dr.Jit float32 arrays (mi.Float), made once per grid
+        (the digicam's casts and every calibration view gather from them)."""
+        arrays = getattr(self, "_drjit", None)
+        if arrays is None:
+            from hdtsim.render.variant import mitsuba
+
+            mi = mitsuba()
+            f32 = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))  # noqa: E731
+            arrays = [f32(self.xy0[:, 0]), f32(self.xy0[:, 1])] + [f32(self.J[:, k]) for k in range(4)]
+            self._drjit = arrays
+        return arrays
+
     def directions(self, pix: np.ndarray, offs: np.ndarray) -> np.ndarray:
         """Camera-frame (unnormalised, z = 1) directions (P*S, 3) of the sub-pixel samples `offs`
         (S, 2) of pixels `pix` (flat indices), pixel-major."""

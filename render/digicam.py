@@ -141,9 +141,7 @@ class DigicamRenderer:
         self.radiance_of_shape[:n_shapes][ok] = lights.radiance_w_per_m2_sr[self.light_of_shape[ok]]
         self.rays = RayGrid.of(cam)  # per-pixel undistorted rays and their Jacobian (once per camera)
         self._pix_scratch = np.zeros(0, np.int64)  # HitAccumulator's pixel slots, kept between batches
-        mi = self.caster.mi
-        f32 = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))  # noqa: E731
-        self._grid_dr = [f32(self.rays.xy0[:, 0]), f32(self.rays.xy0[:, 1])] + [f32(self.rays.J[:, k]) for k in range(4)]
+        self._grid_dr = self.rays.drjit_arrays()  # made once per grid (shared with the calibration views)
         # coarse grid of pixel directions (camera frame, unit) for clipping oversized windows
         s = self.COARSE_STEP_PX
         W, H = cam.width_px, cam.height_px

@@ -338,3 +338,37 @@ def test_expected_electrons_on_the_lit_box_equal_the_whole_image(small):
         assert got.dtype == np.float32 and np.array_equal(got, want)
         lit += int((got > dark).any())
     assert lit == len(cases) - 1
+
+
+def test_calibration_outline_mask_keeps_every_pixel_of_the_exact_mask():
+    """The projected-outline mask (board_outline_pixels) is a superset of the per-pixel ray mask
+    (board_pixels) over many views, full size and a quarter size, tilted up to 60 degrees and off
+    centre; it adds no more than a thin ring; and a view rendered through it equals the full cast."""
+    from hdtsim.render.calibration import (_board_scene, board_outline_pixels, board_pixels, calibration_views,
+                                           render_board_radiance)
+    from hdtsim.render.camera_model import RayGrid
+
+    n_views = 0
+    for scale, tilt in ((1.0, 40.0), (0.25, 60.0)):
+        dcfg = DigicamConfig.model_validate({"calibration": {"n_views": 24, "max_tilt_deg": tilt}})
+        cam = CameraModel.from_config(dcfg.camera).scaled(scale)
+        grid = RayGrid(cam)
+        for v in calibration_views(cam, dcfg.calibration, np.random.default_rng(11)):
+            R_bc = v.R_cam_board.inv().as_matrix()
+            o = -R_bc @ np.asarray(v.t_cam_board_m, float)
+            exact = board_pixels(grid, R_bc, o, dcfg.calibration, cam.width_px, cam.height_px)
+            fast = board_outline_pixels(cam, R_bc, o, dcfg.calibration)
+            assert fast is not None and exact.any()
+            assert not (exact & ~fast).any()
+            assert fast.sum() - exact.sum() < 4 * (cam.width_px + cam.height_px)
+            n_views += 1
+    assert n_views == 48
+    # the board behind the camera: no outline mask (the exact mask is used)
+    assert board_outline_pixels(cam, R_bc, -o, dcfg.calibration) is None
+    dcfg = DigicamConfig()
+    cam = CameraModel.from_config(dcfg.camera).scaled(0.5)
+    grid, scene = RayGrid(cam), _board_scene(dcfg.calibration)
+    for v in calibration_views(cam, dcfg.calibration, np.random.default_rng(5))[:2]:
+        for n in (2, 3):
+            np.testing.assert_array_equal(render_board_radiance(cam, dcfg.calibration, v, n, scene, grid),
+                                          render_board_radiance(cam, dcfg.calibration, v, n, scene, grid, cull=False))
