@@ -251,16 +251,28 @@ def board_outline_pixels(cam: CameraModel, R_bc: np.ndarray, o_board: np.ndarray
 
 
 def render_calibration_images(cam: CameraModel, dcfg, seed_rng_views: np.random.Generator,
-                              noise_rng: np.random.Generator, grid: RayGrid | None = None
+                              noise_rng: np.random.Generator, grid: RayGrid | None = None, cache: bool = True
                               ) -> tuple[list[np.ndarray], list[BoardView]]:
-    """8-bit calibration frames (and their board poses) for a render.config.DigicamConfig."""
+    """8-bit calibration frames (and their board poses) for a render.config.DigicamConfig. With
+    `cache`, the views' noise-free radiance comes from render.digicam_cache when the same camera,
+    board and poses were rendered before (the same bytes: only the noise is drawn per run)."""
+    from hdtsim.render import digicam_cache
+
     cal = dcfg.calibration
     views = calibration_views(cam, cal, seed_rng_views)
-    scene = _board_scene(cal)
-    grid = grid if grid is not None else RayGrid(cam)
+    shape = (len(views), cam.height_px, cam.width_px)
+    key = digicam_cache.radiance_key(cam, cal, views) if cache and views else None
+    radiance = digicam_cache.load(key, shape) if key else None
+    if radiance is None:
+        scene = _board_scene(cal)
+        grid = grid if grid is not None else RayGrid(cam)
+        radiance = np.zeros(shape, np.float32)
+        for i, view in enumerate(views):
+            radiance[i] = render_board_radiance(cam, cal, view, cal.samples_axis, scene, grid)
+        if key:
+            digicam_cache.store(key, radiance)
     images = []
-    for view in views:
-        L = render_board_radiance(cam, cal, view, cal.samples_axis, scene, grid)
+    for L in radiance:
         e = ex.expected_electrons(L, cam, dcfg.exposure, dcfg.psf)
         images.append(ex.digitize(e, dcfg.exposure, noise_rng))
     return images, views

@@ -372,3 +372,49 @@ def test_calibration_outline_mask_keeps_every_pixel_of_the_exact_mask():
         for n in (2, 3):
             np.testing.assert_array_equal(render_board_radiance(cam, dcfg.calibration, v, n, scene, grid),
                                           render_board_radiance(cam, dcfg.calibration, v, n, scene, grid, cull=False))
+
+
+def test_calibration_radiance_cache_gives_the_same_bytes(tmp_path, monkeypatch):
+    """The views' noise-free radiance is cached by content (render.digicam_cache): a second render of
+    the same camera, board and poses renders nothing and records the same images, byte for byte, as
+    rendering without the cache; the noise is still the run's own; another pose or camera is another
+    key; a damaged entry is a miss."""
+    from hdtsim.render import calibration as cal_mod
+    from hdtsim.render import digicam_cache
+
+    monkeypatch.setenv("HDTSIM_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(digicam_cache, "_MEMORY", {})
+    dcfg = DigicamConfig.model_validate({"calibration": {"n_views": 3}})
+    cam = CameraModel.from_config(dcfg.camera).scaled(0.25)
+    calls = []
+    real = cal_mod.render_board_radiance
+
+    def counted(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(cal_mod, "render_board_radiance", counted)
+
+    def images(cache, views_seed=1, noise_seed=2, camera=cam):
+        return cal_mod.render_calibration_images(camera, dcfg, np.random.default_rng(views_seed),
+                                                 np.random.default_rng(noise_seed), cache=cache)[0]
+
+    ref = images(cache=False)
+    assert len(calls) == 3
+    first = images(cache=True)  # a miss: rendered and stored
+    assert len(calls) == 6 and len(list(digicam_cache.cache_dir().glob("*.npy.z"))) == 1
+    monkeypatch.setattr(digicam_cache, "_MEMORY", {})  # a new process: from the disk
+    second = images(cache=True)
+    assert len(calls) == 6
+    for a, b, c in zip(ref, first, second):
+        assert png_bytes(a) == png_bytes(b) == png_bytes(c)
+    other_noise = images(cache=True, noise_seed=3)
+    assert len(calls) == 6 and any(not np.array_equal(a, b) for a, b in zip(ref, other_noise))
+    images(cache=True, views_seed=4)  # other poses
+    images(cache=True, camera=CameraModel.from_config(dcfg.camera.model_copy(update={"k1": -0.3})).scaled(0.25))
+    assert len(calls) == 12 and len(list(digicam_cache.cache_dir().glob("*.npy.z"))) == 3
+    for p in digicam_cache.cache_dir().glob("*.npy.z"):
+        p.write_bytes(p.read_bytes()[:100])  # damaged on disk
+    monkeypatch.setattr(digicam_cache, "_MEMORY", {})
+    again = images(cache=True)
+    assert len(calls) == 15 and all(png_bytes(a) == png_bytes(b) for a, b in zip(ref, again))
