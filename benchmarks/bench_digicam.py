@@ -27,6 +27,16 @@ campaign worker's steady state): the stage's wall and CPU (the process's, all th
 wall and the calling thread's CPU (Dr.Jit's worker threads run the casts: their CPU is in the stage's
 total, not in `cast`'s), with the call counts. `finish` runs on the finishing threads (render.digicam_simulate.FINISH_THREADS: exposure, noise,
 PNG of each frame); the main thread waits for it only when it falls two batches behind.
+
+    HDTSIM_CACHE=/tmp/hc .venv/bin/python benchmarks/bench_digicam.py --cast [--repeat 5] [--batches 10]
+
+Batches of hdt1b frames cast with and without the sphere cull (DigicamRenderer.CULL), interleaved:
+the rays traced, the hits (the same, index for index) and the median CPU and wall of a pass.
+
+    HDTSIM_CACHE=/tmp/hc .venv/bin/python benchmarks/bench_digicam.py --calibration [--repeat 3]
+
+The hdt1b calibration views' parts: the noise-free radiance, PSF + noise, the radiance cache's store
+and hit (render.digicam_cache; skipped where it does not exist, e.g. run with main's code).
 """
 from __future__ import annotations
 
@@ -172,6 +182,51 @@ def cast(repeat: int, batches: int) -> None:
               f"[{min(cpu[cull]):.3f}-{max(cpu[cull]):.3f}], wall {np.median(wall[cull]):.3f} s over {repeat} passes")
 
 
+def calibration(repeat: int) -> None:
+    """The hdt1b calibration views: the 16 views' noise-free radiance (render_board_radiance), their
+    PSF and noise, and (where render.digicam_cache exists) the cache's hit path; process CPU and wall,
+    median of `repeat` passes after one untimed."""
+    from hdtsim.campaign.scenario import load_scenario
+    from hdtsim.core.seeds import stream
+    from hdtsim.render import exposure as ex
+    from hdtsim.render.calibration import _board_scene, calibration_views, render_board_radiance
+    from hdtsim.render.camera_model import CameraModel, RayGrid
+
+    sc = load_scenario("hdt1b")
+    dcfg = sc.digicam
+    cal = dcfg.calibration
+    cam = CameraModel.from_config(dcfg.camera)
+    grid = RayGrid.of(cam)
+    views = calibration_views(cam, cal, stream(sc.seed, "digicam.calibration"))
+    scene = _board_scene(cal)
+    try:
+        from hdtsim.render import digicam_cache
+    except ImportError:
+        digicam_cache = None
+    parts = {"radiance (render_board_radiance)": lambda: [render_board_radiance(cam, cal, v, cal.samples_axis, scene, grid)
+                                                          for v in views]}
+    Ls = parts["radiance (render_board_radiance)"]()
+    parts["PSF + noise"] = lambda: [ex.digitize(ex.expected_electrons(L, cam, dcfg.exposure, dcfg.psf), dcfg.exposure,
+                                                np.random.default_rng(0)) for L in Ls]
+    if digicam_cache is not None:
+        key = digicam_cache.radiance_key(cam, cal, views)
+        stack = np.stack(Ls)
+        parts["cache store (compress + write)"] = lambda: digicam_cache.store(key, stack)
+        parts["cache hit (key + decompress)"] = lambda: digicam_cache.load(digicam_cache.radiance_key(cam, cal, views),
+                                                                           stack.shape)
+    res = {k: ([], []) for k in parts}
+    for rep in range(repeat + 1):
+        for k, fn in parts.items():
+            w0, c0 = time.perf_counter(), _cpu()
+            fn()
+            if rep:
+                res[k][0].append(_cpu() - c0)
+                res[k][1].append(time.perf_counter() - w0)
+    print(f"hdt1b calibration, {len(views)} views, {cam.width_px}x{cam.height_px}, load {os.getloadavg()[0]:.2f}")
+    for k, (c, w) in res.items():
+        print(f"  {k:34s} CPU {np.median(c):.3f} s [{min(c):.3f}-{max(c):.3f}], wall {np.median(w):.3f} s")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=30)
@@ -180,7 +235,11 @@ def main() -> None:
     ap.add_argument("--parts", action="store_true", help="time the parts of the hdt1b digicam stage (--repeat times)")
     ap.add_argument("--cast", action="store_true", help="hdt1b casts with and without the sphere cull (--repeat passes)")
     ap.add_argument("--batches", type=int, default=8, help="with --cast: batches of frames spread over the run")
+    ap.add_argument("--calibration", action="store_true", help="time the hdt1b calibration views' parts (--repeat passes)")
     args = ap.parse_args()
+    if args.calibration:
+        calibration(args.repeat)
+        return
     if args.cast:
         cast(args.repeat, args.batches)
         return
