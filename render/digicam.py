@@ -101,15 +101,18 @@ class DigicamRenderer:
 
     MAX_RAYS_PER_CAST = 6_000_000
     COARSE_STEP_PX = 8  # the coarse direction grid that clips oversized windows
-    # a lattice ray is traced only if it passes within radius * (1 + CULL_REL) + CULL_ABS_M of its
-    # light's sphere centre (tested in float64 on the float32 ray Mitsuba gets), and only up to the
-    # sphere's far side: a ray farther out cannot meet the sphere (Mitsuba intersects spheres in float64
-    # on the LLVM backend; the margin covers the float32 rounding of the scene's sphere centre and
-    # radius many times over), so the hits, and the images, are those of tracing every lattice ray to
-    # infinity (test), with 43 % of hdt1b's lattice rays traced
+    # a lattice ray is traced only if it passes within radius * (1 + CULL_REL) + CULL_ABS_M +
+    # CULL_RANGE_REL * range of its light's sphere centre (tested in float64 on the float32 ray Mitsuba
+    # gets), and only up to the sphere's far side: a ray farther out cannot meet the sphere. Mitsuba's
+    # sphere test (float32 in the AD variants, with the perpendicular-distance discriminant of Ray
+    # Tracing Gems ch. 7) errs by a few float32 ulps of the range (~1e-4 m at 600 m) and the scene holds
+    # the sphere in float32 (~4e-6 m); the margin is > 10x that: the hits, and the images, are those of
+    # tracing every lattice ray to infinity (test; hdt1b byte-identical), with 45 % of hdt1b's lattice
+    # rays traced
     CULL = True
     CULL_REL = 1e-2
     CULL_ABS_M = 1e-4
+    CULL_RANGE_REL = 2e-6  # per metre of range: 1.2 mm at 600 m (~50 float32 ulps)
 
     def __init__(self, bundle, cam: CameraModel, lights: LightTable, sampling_cfg, psf_cfg):
         self.cam = cam
@@ -349,7 +352,8 @@ class DigicamRenderer:
             return ray, want
         # the cull test (float64): squared distance of the light's centre from the ray's line
         sph = self.light_sphere[lights]
-        reach = sph[:, 3] * (1.0 + self.CULL_REL) + self.CULL_ABS_M
+        rng_m = np.linalg.norm(sph[:, :3] - o, axis=1)  # camera to the light's centre, per box
+        reach = sph[:, 3] * (1.0 + self.CULL_REL) + self.CULL_ABS_M + self.CULL_RANGE_REL * rng_m
         F64 = lambda a: mi.Float64(np.ascontiguousarray(a, np.float64))  # noqa: E731
         wx = gatb(F64(sph[:, 0])) - mi.Float64(ray.o.x)
         wy = gatb(F64(sph[:, 1])) - mi.Float64(ray.o.y)
