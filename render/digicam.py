@@ -103,12 +103,12 @@ class DigicamRenderer:
     COARSE_STEP_PX = 8  # the coarse direction grid that clips oversized windows
     # a lattice ray is traced only if it passes within radius * (1 + CULL_REL) + CULL_ABS_M +
     # CULL_RANGE_REL * range of its light's sphere centre (tested in float64 on the float32 ray Mitsuba
-    # gets), and only up to the sphere's far side: a ray farther out cannot meet the sphere. Mitsuba's
-    # sphere test (float32 in the AD variants, with the perpendicular-distance discriminant of Ray
-    # Tracing Gems ch. 7) errs by a few float32 ulps of the range (~1e-4 m at 600 m) and the scene holds
-    # the sphere in float32 (~4e-6 m); the margin is > 10x that: the hits, and the images, are those of
-    # tracing every lattice ray to infinity (test; hdt1b byte-identical), with 45 % of hdt1b's lattice
-    # rays traced
+    # gets), and only up to the sphere's far side: a ray farther out cannot meet the sphere as Mitsuba
+    # tests it. Its float32 sphere and test reach a few um beyond the exact radius (measured on all of
+    # hdt1b's batches: no margin loses 99 of 7 666 404 hits; 1e-5 m alone, or radius * 1e-3 alone, keeps
+    # every one); the margin (1.4 mm for a 3 cm light 500 m out) is over 100x that: the hits, and the
+    # images, are those of tracing every lattice ray to infinity (test; hdt1b byte-identical), with
+    # 44 % of hdt1b's lattice rays traced (docs/digicam.md)
     CULL = True
     CULL_REL = 1e-2
     CULL_ABS_M = 1e-4
@@ -129,8 +129,8 @@ class DigicamRenderer:
             if len(sel):
                 self.shape_of_light[j] = sel[0]
         # each light's analytic sphere in the render frame (float64), as the scene holds it: a lattice
-        # ray that passes farther from it than its radius (plus CULL_MARGIN) cannot meet it and is not
-        # cast (`_cast_windows`); a light that is no analytic sphere (mesh mode) is never culled
+        # ray that passes farther from it than its radius plus the CULL margin cannot meet it and is not
+        # traced (`_cast_windows`); a light that is no analytic sphere (mesh mode) is never culled
         self.light_sphere = np.zeros((len(lights.ids), 4))
         self.light_sphere[:, 3] = np.inf
         parts = {p.part_id: p for p in bundle.model.parts} if bundle.model is not None else {}

@@ -282,7 +282,7 @@ def test_sphere_cull_gives_the_images_of_every_lattice_ray(small):
     lattice ray to infinity: far sub-pixel lights, near resolved ones, moving lights with sub-frames,
     a pole light in front of wall lights; and it traces fewer rays (62-43 % of the lattice rays here and in hdt1b)."""
     dcfg, cam, r = _setup(small, scale=0.5)
-    mi, dr = r.caster.mi, r.caster.dr
+    mi = r.caster.mi
     for z0, exp_s in ((-300.0, 1e-3), (60.0, 1e-3), (150.0, 0.01)):
         poses = straight_poses(z0=z0)
         t0s = np.array([0.0, 0.02])
