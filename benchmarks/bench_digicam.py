@@ -127,10 +127,11 @@ def parts(repeat: int) -> None:
 
 
 def cast(repeat: int, batches: int) -> None:
-    """The hdt1b digicam's casts with and without the sphere cull (DigicamRenderer.CULL): `batches`
-    batches of frames spread over the run, each cast both ways `repeat` times, interleaved; per way
-    the rays cast, the hits (which must be the same, index for index) and the median process CPU and
-    wall of a pass over the batches."""
+    """The hdt1b digicam's casts with and without the sphere cull (DigicamRenderer.CULL: the plan's
+    rows trimmed to the culled sphere's image, the rays outside it masked, the kept ones ended at its
+    far side): `batches` batches of frames spread over the run, each cast both ways `repeat` times,
+    interleaved; per way the lattice rays generated, the rays traced, the hits and the median process
+    CPU and wall of a pass; and whether the batches' radiance images are the same, bit for bit."""
     from hdtsim.campaign import runner
     from hdtsim.campaign.scenario import load_scenario
     from hdtsim.core.rundir import RunDir
@@ -154,32 +155,34 @@ def cast(repeat: int, batches: int) -> None:
                         lambda t: poses(t)[1][:, 2] > wz + dcfg.sequence.stop_after_wall_m, np.random.default_rng(0))
     nb = dcfg.sampling.batch_frames
     starts = np.linspace(0, len(ft.t_exposure_start_s) - nb, batches).astype(int)
-    plans = [r.plan(poses, ft.t_exposure_start_s[k:k + nb], ft.exposure_s) for k in starts]
-    n_cast = {True: 0, False: 0}
-    hits, wall, cpu = {}, {True: [], False: []}, {True: [], False: []}
-    for rep in range(repeat + 1):  # the first pass compiles the kernels (untimed)
+    t0s = [ft.t_exposure_start_s[k:k + nb] for k in starts]
+    plans, images, n_gen, n_cast, n_hit = {}, {}, {}, {}, {}
+    for cull in (False, True):
+        r.CULL = cull
+        plans[cull] = [r.plan(poses, t, ft.exposure_s) for t in t0s]
+        images[cull] = [r.render_exposures(poses, t, ft.exposure_s) for t in t0s]
+        n_gen[cull] = sum(int((p["nu"] * p["nv"]).sum()) for p in plans[cull])
+        n_cast[cull] = n_gen[cull] if not cull else sum(
+            int(np.count_nonzero(np.asarray(r.window_rays(p, np.arange(len(p["n"])), cull=True)[2]))) for p in plans[cull])
+        n_hit[cull] = sum(len(r._cast_windows(p, np.arange(len(p["n"])))) for p in plans[cull])
+    same = all(np.array_equal(a.binned, b.binned) and np.array_equal(a.core, b.core)
+               for ia, ib in zip(images[False], images[True]) for (a, _, _), (b, _, _) in zip(ia, ib))
+    wall, cpu = {True: [], False: []}, {True: [], False: []}
+    for rep in range(repeat):
         for cull in (False, True):
             r.CULL = cull
             w0, c0 = time.perf_counter(), _cpu()
-            for b, p in enumerate(plans):
-                sel = np.arange(len(p["n"]))
-                hits[cull, b] = r._cast_windows(p, sel)
-                if rep == 0:
-                    if cull:
-                        _, _, keep = r.window_rays(p, sel, cull=True)
-                        n_cast[cull] += int(np.count_nonzero(np.asarray(keep)))
-                    else:
-                        n_cast[cull] += int((p["nu"] * p["nv"]).sum())
-            if rep:
-                wall[cull].append(time.perf_counter() - w0)
-                cpu[cull].append(_cpu() - c0)
-    same = all(np.array_equal(hits[True, b], hits[False, b]) for b in range(len(plans)))
-    n_hit = sum(len(hits[True, b]) for b in range(len(plans)))
-    print(f"{len(plans)} batches of {nb} frames, {n_hit} hits, the same with and without the cull: {same}; "
-          f"load {os.getloadavg()[0]:.2f}")
+            for p in plans[cull]:
+                r._cast_windows(p, np.arange(len(p["n"])))
+            wall[cull].append(time.perf_counter() - w0)
+            cpu[cull].append(_cpu() - c0)
+    r.CULL = True
+    print(f"{len(t0s)} batches of {nb} frames; radiance images the same, bit for bit, with and without the cull: "
+          f"{same}; load {os.getloadavg()[0]:.2f}")
     for cull in (False, True):
-        print(f"  cull {str(cull):5s}: {n_cast[cull]:9d} rays cast, median CPU {np.median(cpu[cull]):.3f} s "
-              f"[{min(cpu[cull]):.3f}-{max(cpu[cull]):.3f}], wall {np.median(wall[cull]):.3f} s over {repeat} passes")
+        print(f"  cull {str(cull):5s}: {n_gen[cull]:9d} lattice rays generated, {n_cast[cull]:9d} traced, {n_hit[cull]:9d} hits; "
+              f"median CPU {np.median(cpu[cull]):.3f} s [{min(cpu[cull]):.3f}-{max(cpu[cull]):.3f}], "
+              f"wall {np.median(wall[cull]):.3f} s over {repeat} passes")
 
 
 def calibration(repeat: int) -> None:

@@ -113,6 +113,7 @@ class DigicamRenderer:
     CULL_REL = 1e-2
     CULL_ABS_M = 1e-4
     CULL_RANGE_REL = 2e-6  # per metre of range: 1.2 mm at 600 m (~50 float32 ulps)
+    TRIM_REL, TRIM_PX = 0.01, 0.01  # the plan's rows: the culled sphere's image bound grown by these (docs)
 
     def __init__(self, bundle, cam: CameraModel, lights: LightTable, sampling_cfg, psf_cfg):
         self.cam = cam
@@ -286,7 +287,20 @@ class DigicamRenderer:
         lu1, lv1 = np.minimum(lu1, n * W - 1), np.minimum(lv1, n * H - 1)
         nu, nv = np.maximum(lu1 - lu0 + 1, 0), np.maximum(lv1 - lv0 + 1, 0)
         keep = (nu > 0) & (nv > 0) & frontk & (self.shape_of_light[j] >= 0)
-        rows = disc_rows(lu0[keep], lu1[keep], lv0[keep], nv[keep], n[keep], uvk[keep], rwin[keep])
+        rdisc = rwin
+        if self.CULL:
+            # the rows keep only the lattice points whose rays can pass the cast's cull: within the
+            # image of the light's sphere grown by the cull margin (apparent_radius_px's bound, grown
+            # by TRIM_REL and TRIM_PX for its first-order approximations and the ray grid's
+            # linearisation), never beyond the window
+            sph_r = self.light_sphere[j, 3]
+            rng_m = np.linalg.norm(p_cam, axis=1)
+            reach_m = sph_r * (1.0 + self.CULL_REL) + self.CULL_ABS_M + self.CULL_RANGE_REL * rng_m
+            with np.errstate(invalid="ignore"):
+                tight = self.cam.apparent_radius_px(p_cam, np.where(np.isfinite(reach_m), reach_m, 0.0))
+            tight = tight * (1.0 + self.TRIM_REL) + self.TRIM_PX
+            rdisc = np.where(np.isfinite(sph_r) & np.isfinite(tight), np.minimum(rwin, tight), rwin)
+        rows = disc_rows(lu0[keep], lu1[keep], lv0[keep], nv[keep], n[keep], uvk[keep], rdisc[keep])
         k = np.flatnonzero(keep)[rows["box"]]
         weight = self.lights.radiance_w_per_m2_sr[j] / (n.astype(float) ** 2 * ns)
         return {"B": B, "nsub": nsub, "R": Rm[keep], "t": t[keep], **rows, "frame": b[k], "light": j[k], "n": n[k],

@@ -277,33 +277,40 @@ def test_background_noise_has_the_exact_law():
 
 
 def test_sphere_cull_gives_the_images_of_every_lattice_ray(small):
-    """The cull (DigicamRenderer.CULL: trace only the lattice rays that pass within the light's sphere,
-    and only to its far side) leaves the hits, and so the images, bit for bit those of tracing every
-    lattice ray to infinity: far sub-pixel lights, near resolved ones, moving lights with sub-frames,
-    a pole light in front of wall lights; and it traces fewer rays (62-43 % of the lattice rays here and in hdt1b)."""
+    """The cull (DigicamRenderer.CULL: the plan's rows trimmed to the image of the light's sphere grown
+    by the cull margin, the rays outside the grown sphere masked, the others traced only to its far
+    side) leaves the hits, and so the images, bit for bit those of tracing every lattice ray of the
+    untrimmed windows to infinity: far sub-pixel lights, near resolved ones, moving lights with
+    sub-frames, a pole light in front of wall lights. The trim drops no ray the mask keeps, and the cull
+    traces fewer rays (62-43 % of the lattice rays here and in hdt1b)."""
     dcfg, cam, r = _setup(small, scale=0.5)
     mi = r.caster.mi
     for z0, exp_s in ((-300.0, 1e-3), (60.0, 1e-3), (150.0, 0.01)):
         poses = straight_poses(z0=z0)
         t0s = np.array([0.0, 0.02])
-        imgs = {}
+        imgs, plans = {}, {}
         for cull in (False, True):
             r.CULL = cull
             try:
                 imgs[cull] = r.render_exposures(poses, t0s, exp_s)
+                plans[cull] = r.plan(poses, t0s, exp_s)
             finally:
                 r.CULL = True
         for (a, na, ra), (b, nb, rb) in zip(imgs[False], imgs[True]):
-            assert ra == rb and (na == nb).all()
+            assert rb <= ra and (na == nb).all()
             assert np.array_equal(a.binned, b.binned) and np.array_equal(a.core, b.core)
         assert sum(float(i.binned.sum() + i.core.sum()) for i, _, _ in imgs[True]) > 0  # lights are seen
-        p = r.plan(poses, t0s, exp_s)
+        traced = {}
+        for cull, p in plans.items():  # the mask on the untrimmed and on the trimmed rows
+            traced[cull] = int(np.count_nonzero(np.asarray(r.window_rays(p, np.arange(len(p["n"])), cull=True)[2])))
+        assert traced[True] == traced[False]  # the trim drops no ray the mask keeps
+        lattice = int((plans[False]["nu"] * plans[False]["nv"]).sum())
+        assert int((plans[True]["nu"] * plans[True]["nv"]).sum()) < lattice and traced[True] < 0.8 * lattice
+        # every hit of the full cast is a ray the mask keeps
+        p = plans[False]
         sel = np.arange(len(p["n"]))
-        _, _, keep = r.window_rays(p, sel, cull=True)
-        traced = int(np.count_nonzero(np.asarray(keep)))
-        assert traced < 0.8 * int((p["nu"] * p["nv"]).sum())
-        # every hit of the full cast is a traced ray
         ray, want = r.window_rays(p, sel)
+        _, _, keep = r.window_rays(p, sel, cull=True)
         pi = r.caster.scene.ray_intersect_preliminary(ray, coherent=True)
         hit = np.asarray(mi.Bool(pi.is_valid()) & (mi.Int32(pi.shape_index) == want))
         assert hit.any() and not (hit & ~np.asarray(keep)).any()
