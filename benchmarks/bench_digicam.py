@@ -27,6 +27,16 @@ campaign worker's steady state): the stage's wall and CPU (the process's, all th
 wall and the calling thread's CPU (Dr.Jit's worker threads run the casts: their CPU is in the stage's
 total, not in `cast`'s), with the call counts. `finish` runs on the finishing threads (render.digicam_simulate.FINISH_THREADS: exposure, noise,
 PNG of each frame); the main thread waits for it only when it falls two batches behind.
+
+    HDTSIM_CACHE=/tmp/hc .venv/bin/python benchmarks/bench_digicam.py --cast [--repeat 5] [--batches 10]
+
+Batches of hdt1b frames cast with and without the sphere cull (DigicamRenderer.CULL), interleaved:
+the rays traced, the hits (the same, index for index) and the median CPU and wall of a pass.
+
+    HDTSIM_CACHE=/tmp/hc .venv/bin/python benchmarks/bench_digicam.py --calibration [--repeat 3]
+
+The hdt1b calibration views' parts: the noise-free radiance, PSF + noise, the radiance cache's store
+and hit (render.digicam_cache; skipped where it does not exist, e.g. run with main's code).
 """
 from __future__ import annotations
 
@@ -116,13 +126,126 @@ def parts(repeat: int) -> None:
         shutil.rmtree(out.parent, ignore_errors=True)
 
 
+def cast(repeat: int, batches: int) -> None:
+    """The hdt1b digicam's casts with and without the sphere cull (DigicamRenderer.CULL: the plan's
+    rows trimmed to the culled sphere's image, the rays outside it masked, the kept ones ended at its
+    far side): `batches` batches of frames spread over the run, each cast both ways `repeat` times,
+    interleaved; per way the lattice rays generated, the rays traced, the hits and the median process
+    CPU and wall of a pass; and whether the batches' radiance images are the same, bit for bit."""
+    from hdtsim.campaign import runner
+    from hdtsim.campaign.scenario import load_scenario
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.render import digicam as dg
+    from hdtsim.render import digicam_simulate as ds
+    from hdtsim.render.camera_model import CameraModel
+    from hdtsim.render.scene import build_scene
+
+    sc = load_scenario("hdt1b")
+    run = RunDir(Path(tempfile.mkdtemp()) / "run").create()
+    ctx = runner.RunContext(sc, run)
+    runner._stage_target(ctx)
+    runner._stage_simulate(ctx)
+    dcfg, m = sc.digicam, ctx.motion
+    poses = ds.sled_pose_fn(m.trajectory, m.alignment)
+    cam = CameraModel.from_config(dcfg.camera)
+    lights = dg.light_table(ctx.target.truth, sc.target)
+    r = dg.DigicamRenderer(build_scene(ctx.target.scene, hemisphere_mode="analytic"), cam, lights, dcfg.sampling, dcfg.psf)
+    wz = float(ctx.target.truth.t_mrf_wall_m[2])
+    ft = ds.frame_times(dcfg, ctx.led_t_s, (m.trajectory.t_start_s, m.trajectory.t_end_s),
+                        lambda t: poses(t)[1][:, 2] > wz + dcfg.sequence.stop_after_wall_m, np.random.default_rng(0))
+    nb = dcfg.sampling.batch_frames
+    starts = np.linspace(0, len(ft.t_exposure_start_s) - nb, batches).astype(int)
+    t0s = [ft.t_exposure_start_s[k:k + nb] for k in starts]
+    plans, images, n_gen, n_cast, n_hit = {}, {}, {}, {}, {}
+    for cull in (False, True):
+        r.CULL = cull
+        plans[cull] = [r.plan(poses, t, ft.exposure_s) for t in t0s]
+        images[cull] = [r.render_exposures(poses, t, ft.exposure_s) for t in t0s]
+        n_gen[cull] = sum(int((p["nu"] * p["nv"]).sum()) for p in plans[cull])
+        n_cast[cull] = n_gen[cull] if not cull else sum(
+            int(np.count_nonzero(np.asarray(r.window_rays(p, np.arange(len(p["n"])), cull=True)[2]))) for p in plans[cull])
+        n_hit[cull] = sum(len(r._cast_windows(p, np.arange(len(p["n"])))) for p in plans[cull])
+    same = all(np.array_equal(a.binned, b.binned) and np.array_equal(a.core, b.core)
+               for ia, ib in zip(images[False], images[True]) for (a, _, _), (b, _, _) in zip(ia, ib))
+    wall, cpu = {True: [], False: []}, {True: [], False: []}
+    for rep in range(repeat):
+        for cull in (False, True):
+            r.CULL = cull
+            w0, c0 = time.perf_counter(), _cpu()
+            for p in plans[cull]:
+                r._cast_windows(p, np.arange(len(p["n"])))
+            wall[cull].append(time.perf_counter() - w0)
+            cpu[cull].append(_cpu() - c0)
+    r.CULL = True
+    print(f"{len(t0s)} batches of {nb} frames; radiance images the same, bit for bit, with and without the cull: "
+          f"{same}; load {os.getloadavg()[0]:.2f}")
+    for cull in (False, True):
+        print(f"  cull {str(cull):5s}: {n_gen[cull]:9d} lattice rays generated, {n_cast[cull]:9d} traced, {n_hit[cull]:9d} hits; "
+              f"median CPU {np.median(cpu[cull]):.3f} s [{min(cpu[cull]):.3f}-{max(cpu[cull]):.3f}], "
+              f"wall {np.median(wall[cull]):.3f} s over {repeat} passes")
+
+
+def calibration(repeat: int) -> None:
+    """The hdt1b calibration views: the 16 views' noise-free radiance (render_board_radiance), their
+    PSF and noise, and (where render.digicam_cache exists) the cache's hit path; process CPU and wall,
+    median of `repeat` passes after one untimed."""
+    from hdtsim.campaign.scenario import load_scenario
+    from hdtsim.core.seeds import stream
+    from hdtsim.render import exposure as ex
+    from hdtsim.render.calibration import _board_scene, calibration_views, render_board_radiance
+    from hdtsim.render.camera_model import CameraModel, RayGrid
+
+    sc = load_scenario("hdt1b")
+    dcfg = sc.digicam
+    cal = dcfg.calibration
+    cam = CameraModel.from_config(dcfg.camera)
+    grid = RayGrid.of(cam)
+    views = calibration_views(cam, cal, stream(sc.seed, "digicam.calibration"))
+    scene = _board_scene(cal)
+    try:
+        from hdtsim.render import digicam_cache
+    except ImportError:
+        digicam_cache = None
+    parts = {"radiance (render_board_radiance)": lambda: [render_board_radiance(cam, cal, v, cal.samples_axis, scene, grid)
+                                                          for v in views]}
+    Ls = parts["radiance (render_board_radiance)"]()
+    parts["PSF + noise"] = lambda: [ex.digitize(ex.expected_electrons(L, cam, dcfg.exposure, dcfg.psf), dcfg.exposure,
+                                                np.random.default_rng(0)) for L in Ls]
+    if digicam_cache is not None:
+        key = digicam_cache.radiance_key(cam, cal, views)
+        stack = np.stack(Ls)
+        parts["cache store (compress + write)"] = lambda: digicam_cache.store(key, stack)
+        parts["cache hit (key + decompress)"] = lambda: digicam_cache.load(digicam_cache.radiance_key(cam, cal, views),
+                                                                           stack.shape)
+    res = {k: ([], []) for k in parts}
+    for rep in range(repeat + 1):
+        for k, fn in parts.items():
+            w0, c0 = time.perf_counter(), _cpu()
+            fn()
+            if rep:
+                res[k][0].append(_cpu() - c0)
+                res[k][1].append(time.perf_counter() - w0)
+    print(f"hdt1b calibration, {len(views)} views, {cam.width_px}x{cam.height_px}, load {os.getloadavg()[0]:.2f}")
+    for k, (c, w) in res.items():
+        print(f"  {k:34s} CPU {np.median(c):.3f} s [{min(c):.3f}-{max(c):.3f}], wall {np.median(w):.3f} s")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--spp", type=int, default=256, help="spp of the mi.render reference")
     ap.add_argument("--parts", action="store_true", help="time the parts of the hdt1b digicam stage (--repeat times)")
+    ap.add_argument("--cast", action="store_true", help="hdt1b casts with and without the sphere cull (--repeat passes)")
+    ap.add_argument("--batches", type=int, default=8, help="with --cast: batches of frames spread over the run")
+    ap.add_argument("--calibration", action="store_true", help="time the hdt1b calibration views' parts (--repeat passes)")
     args = ap.parse_args()
+    if args.calibration:
+        calibration(args.repeat)
+        return
+    if args.cast:
+        cast(args.repeat, args.batches)
+        return
     if args.parts:
         parts(args.repeat)
         return

@@ -101,6 +101,19 @@ class DigicamRenderer:
 
     MAX_RAYS_PER_CAST = 6_000_000
     COARSE_STEP_PX = 8  # the coarse direction grid that clips oversized windows
+    # a lattice ray is traced only if it passes within radius * (1 + CULL_REL) + CULL_ABS_M +
+    # CULL_RANGE_REL * range of its light's sphere centre (tested in float64 on the float32 ray Mitsuba
+    # gets), and only up to the sphere's far side: a ray farther out cannot meet the sphere as Mitsuba
+    # tests it. Its float32 sphere and test reach a few um beyond the exact radius (measured on all of
+    # hdt1b's batches: no margin loses 99 of 7 666 404 hits; 1e-5 m alone, or radius * 1e-3 alone, keeps
+    # every one); the margin (1.4 mm for a 3 cm light 500 m out) is over 100x that: the hits, and the
+    # images, are those of tracing every lattice ray to infinity (test; hdt1b byte-identical), with
+    # 44 % of hdt1b's lattice rays traced (docs/digicam.md)
+    CULL = True
+    CULL_REL = 1e-2
+    CULL_ABS_M = 1e-4
+    CULL_RANGE_REL = 2e-6  # per metre of range: 1.2 mm at 600 m (~50 float32 ulps)
+    TRIM_REL, TRIM_PX = 0.01, 0.01  # the plan's rows: the culled sphere's image bound grown by these (docs)
 
     def __init__(self, bundle, cam: CameraModel, lights: LightTable, sampling_cfg, psf_cfg):
         self.cam = cam
@@ -116,14 +129,23 @@ class DigicamRenderer:
             self.light_of_shape[sel] = j
             if len(sel):
                 self.shape_of_light[j] = sel[0]
+        # each light's analytic sphere in the render frame (float64), as the scene holds it: a lattice
+        # ray that passes farther from it than its radius plus the CULL margin cannot meet it and is not
+        # traced (`_cast_windows`); a light that is no analytic sphere (mesh mode) is never culled
+        self.light_sphere = np.zeros((len(lights.ids), 4))
+        self.light_sphere[:, 3] = np.inf
+        parts = {p.part_id: p for p in bundle.model.parts} if bundle.model is not None else {}
+        for j, pid in enumerate(bundle.light_part_ids):
+            part = parts.get(int(pid))
+            if part is not None and part.analytic(bundle.hemisphere_mode) and part.sphere_center_mrf_m is not None:
+                self.light_sphere[j, :3] = np.asarray(part.sphere_center_mrf_m, float) - bundle.origin_mrf_m
+                self.light_sphere[j, 3] = float(part.sphere_radius_m)
         self.radiance_of_shape = np.zeros(n_shapes + 1)  # last slot: a miss (index -1)
         ok = self.light_of_shape >= 0
         self.radiance_of_shape[:n_shapes][ok] = lights.radiance_w_per_m2_sr[self.light_of_shape[ok]]
         self.rays = RayGrid.of(cam)  # per-pixel undistorted rays and their Jacobian (once per camera)
         self._pix_scratch = np.zeros(0, np.int64)  # HitAccumulator's pixel slots, kept between batches
-        mi = self.caster.mi
-        f32 = lambda a: mi.Float(np.ascontiguousarray(a, np.float32))  # noqa: E731
-        self._grid_dr = [f32(self.rays.xy0[:, 0]), f32(self.rays.xy0[:, 1])] + [f32(self.rays.J[:, k]) for k in range(4)]
+        self._grid_dr = self.rays.drjit_arrays()  # made once per grid (shared with the calibration views)
         # coarse grid of pixel directions (camera frame, unit) for clipping oversized windows
         s = self.COARSE_STEP_PX
         W, H = cam.width_px, cam.height_px
@@ -265,18 +287,32 @@ class DigicamRenderer:
         lu1, lv1 = np.minimum(lu1, n * W - 1), np.minimum(lv1, n * H - 1)
         nu, nv = np.maximum(lu1 - lu0 + 1, 0), np.maximum(lv1 - lv0 + 1, 0)
         keep = (nu > 0) & (nv > 0) & frontk & (self.shape_of_light[j] >= 0)
-        rows = disc_rows(lu0[keep], lu1[keep], lv0[keep], nv[keep], n[keep], uvk[keep], rwin[keep])
+        rdisc = rwin
+        if self.CULL:
+            # the rows keep only the lattice points whose rays can pass the cast's cull: within the
+            # image of the light's sphere grown by the cull margin (apparent_radius_px's bound, grown
+            # by TRIM_REL and TRIM_PX for its first-order approximations and the ray grid's
+            # linearisation), never beyond the window
+            sph_r = self.light_sphere[j, 3]
+            rng_m = np.linalg.norm(p_cam, axis=1)
+            reach_m = sph_r * (1.0 + self.CULL_REL) + self.CULL_ABS_M + self.CULL_RANGE_REL * rng_m
+            with np.errstate(invalid="ignore"):
+                tight = self.cam.apparent_radius_px(p_cam, np.where(np.isfinite(reach_m), reach_m, 0.0))
+            tight = tight * (1.0 + self.TRIM_REL) + self.TRIM_PX
+            rdisc = np.where(np.isfinite(sph_r) & np.isfinite(tight), np.minimum(rwin, tight), rwin)
+        rows = disc_rows(lu0[keep], lu1[keep], lv0[keep], nv[keep], n[keep], uvk[keep], rdisc[keep])
         k = np.flatnonzero(keep)[rows["box"]]
         weight = self.lights.radiance_w_per_m2_sr[j] / (n.astype(float) ** 2 * ns)
         return {"B": B, "nsub": nsub, "R": Rm[keep], "t": t[keep], **rows, "frame": b[k], "light": j[k], "n": n[k],
                 "nv": np.ones(len(k), np.int64), "small": small.ravel()[fb][k], "weight": weight[k]}
 
     # ------------------------------------------------------------------ casting
-    def window_rays(self, p: dict, sel: np.ndarray):
+    def window_rays(self, p: dict, sel: np.ndarray, cull: bool = False):
         """The lattice rays (a Dr.Jit Ray3f in the render frame, window-major, lattice row-major) of
         windows `sel` of a plan, and per ray the scene shape index of its window's light. A ray reads
         its window's (run's) parameters and, through the run's box, the box's (lattice origin and
-        spacing, pose, light)."""
+        spacing, pose, light). With `cull`, also per ray whether it can meet its light's sphere
+        (a Dr.Jit Bool; see CULL): (ray, want, keep)."""
         mi, dr = self.caster.mi, self.caster.dr
         counts = (p["nu"][sel] * p["nv"][sel]).astype(np.int64)
         N = int(counts.sum())
@@ -323,8 +359,30 @@ class DigicamRenderer:
         d = mi.Vector3f(r[0] * x + r[1] * y + r[2], r[3] * x + r[4] * y + r[5], r[6] * x + r[7] * y + r[8])
         o = p["t"][boxes] - self.caster.origin_mrf_m
         org = mi.Point3f(gatb(Fl(o[:, 0])), gatb(Fl(o[:, 1])), gatb(Fl(o[:, 2])))
-        want = gatb(mi.Int32(self.shape_of_light[p["light"][sel][first]].astype(np.int32)))
-        return mi.Ray3f(org, dr.normalize(d)), want
+        lights = p["light"][sel][first]
+        want = gatb(mi.Int32(self.shape_of_light[lights].astype(np.int32)))
+        ray = mi.Ray3f(org, dr.normalize(d))
+        if not cull:
+            return ray, want
+        # the cull test (float64): squared distance of the light's centre from the ray's line
+        sph = self.light_sphere[lights]
+        rng_m = np.linalg.norm(sph[:, :3] - o, axis=1)  # camera to the light's centre, per box
+        reach = sph[:, 3] * (1.0 + self.CULL_REL) + self.CULL_ABS_M + self.CULL_RANGE_REL * rng_m
+        F64 = lambda a: mi.Float64(np.ascontiguousarray(a, np.float64))  # noqa: E731
+        wx = gatb(F64(sph[:, 0])) - mi.Float64(ray.o.x)
+        wy = gatb(F64(sph[:, 1])) - mi.Float64(ray.o.y)
+        wz = gatb(F64(sph[:, 2])) - mi.Float64(ray.o.z)
+        dx, dy, dz = mi.Float64(ray.d.x), mi.Float64(ray.d.y), mi.Float64(ray.d.z)
+        wd = wx * dx + wy * dy + wz * dz
+        perp2 = (wx * wx + wy * wy + wz * wz) - wd * wd / (dx * dx + dy * dy + dz * dz)
+        R = gatb(F64(np.where(np.isfinite(reach), reach, 1e300)))
+        keep = perp2 <= dr.square(R)
+        # and nothing beyond the sphere's far side can make a ray a hit of its own light (its first
+        # hit is the light or something in front of it): the ray ends there, so Embree prunes the
+        # wall and boards behind the light (the first hit in front of maxt is unchanged)
+        tfar = mi.Float((wd / dr.sqrt(dx * dx + dy * dy + dz * dz) + R) * (1.0 + 1e-6) + 1e-3)
+        ray.maxt = dr.minimum(tfar, ray.maxt)
+        return ray, want, keep
 
     def _cast_windows(self, p: dict, sel: np.ndarray) -> np.ndarray:
         """Cast the lattice rays of windows `sel` (one Dr.Jit wavefront); return the flat ray index
@@ -332,11 +390,16 @@ class DigicamRenderer:
         mi, dr = self.caster.mi, self.caster.dr
         if int((p["nu"][sel] * p["nv"][sel]).sum()) == 0:
             return np.zeros(0, np.int64)
-        ray, want = self.window_rays(p, sel)
         # coherent: the lattice rays of a window are neighbours (Embree's coherent traversal; the
         # same first hits, 10-20 % less time on the 2-core machine, docs/digicam.md)
-        pint = self.caster.scene.ray_intersect_preliminary(ray, coherent=True)
-        hit = mi.Bool(pint.is_valid()) & (mi.Int32(pint.shape_index) == want)
+        if not self.CULL:
+            ray, want = self.window_rays(p, sel)
+            pint = self.caster.scene.ray_intersect_preliminary(ray, coherent=True)
+            hit = mi.Bool(pint.is_valid()) & (mi.Int32(pint.shape_index) == want)
+        else:  # only the rays that can meet their light are traced (inactive lanes cost Embree nothing)
+            ray, want, keep = self.window_rays(p, sel, cull=True)
+            pint = self.caster.scene.ray_intersect_preliminary(ray, coherent=True, active=keep)
+            hit = keep & mi.Bool(pint.is_valid()) & (mi.Int32(pint.shape_index) == want)
         idx = np.asarray(dr.compress(hit), dtype=np.int64)
         if len(idx) > 1 and not (np.diff(idx) > 0).all():  # the summation order must not depend on threads
             idx.sort()

@@ -274,3 +274,154 @@ def test_background_noise_has_the_exact_law():
         dn = ex.digitize(img2, dcfg.exposure, rng)
         hist2 += np.bincount(dn[:, 60:].ravel(), minlength=256)
     assert_counts(hist2, pmf, alpha=a2, what="dN of the dark pixels (own draws)")
+
+
+def test_sphere_cull_gives_the_images_of_every_lattice_ray(small):
+    """The cull (DigicamRenderer.CULL: the plan's rows trimmed to the image of the light's sphere grown
+    by the cull margin, the rays outside the grown sphere masked, the others traced only to its far
+    side) leaves the hits, and so the images, bit for bit those of tracing every lattice ray of the
+    untrimmed windows to infinity: far sub-pixel lights, near resolved ones, moving lights with
+    sub-frames, a pole light in front of wall lights. The trim drops no ray the mask keeps, and the cull
+    traces fewer rays (62-43 % of the lattice rays here and in hdt1b)."""
+    dcfg, cam, r = _setup(small, scale=0.5)
+    mi = r.caster.mi
+    for z0, exp_s in ((-300.0, 1e-3), (60.0, 1e-3), (150.0, 0.01)):
+        poses = straight_poses(z0=z0)
+        t0s = np.array([0.0, 0.02])
+        imgs, plans = {}, {}
+        for cull in (False, True):
+            r.CULL = cull
+            try:
+                imgs[cull] = r.render_exposures(poses, t0s, exp_s)
+                plans[cull] = r.plan(poses, t0s, exp_s)
+            finally:
+                r.CULL = True
+        for (a, na, ra), (b, nb, rb) in zip(imgs[False], imgs[True]):
+            assert rb <= ra and (na == nb).all()
+            assert np.array_equal(a.binned, b.binned) and np.array_equal(a.core, b.core)
+        assert sum(float(i.binned.sum() + i.core.sum()) for i, _, _ in imgs[True]) > 0  # lights are seen
+        traced = {}
+        for cull, p in plans.items():  # the mask on the untrimmed and on the trimmed rows
+            traced[cull] = int(np.count_nonzero(np.asarray(r.window_rays(p, np.arange(len(p["n"])), cull=True)[2])))
+        assert traced[True] == traced[False]  # the trim drops no ray the mask keeps
+        lattice = int((plans[False]["nu"] * plans[False]["nv"]).sum())
+        assert int((plans[True]["nu"] * plans[True]["nv"]).sum()) < lattice and traced[True] < 0.8 * lattice
+        # every hit of the full cast is a ray the mask keeps
+        p = plans[False]
+        sel = np.arange(len(p["n"]))
+        ray, want = r.window_rays(p, sel)
+        _, _, keep = r.window_rays(p, sel, cull=True)
+        pi = r.caster.scene.ray_intersect_preliminary(ray, coherent=True)
+        hit = np.asarray(mi.Bool(pi.is_valid()) & (mi.Int32(pi.shape_index) == want))
+        assert hit.any() and not (hit & ~np.asarray(keep)).any()
+
+
+def test_expected_electrons_on_the_lit_box_equal_the_whole_image(small):
+    """expected_electrons works on the box of the non-zero inputs grown by the PSF's reach: the same
+    electrons, bit for bit, as the camera equation, the PSF and the dark charge over the whole image
+    (far and near lights, the LED, a plain radiance image, an all-dark one, a light at the image edge)."""
+    dcfg, cam, r = _setup(small, scale=0.5)
+    exp_cfg, psf = dcfg.exposure, dcfg.psf
+    k = np.float32(ex.electrons_per_radiance_s(cam, exp_cfg) * exp_cfg.exposure_s)
+    dark = np.float32(exp_cfg.dark_current_e_per_s * exp_cfg.exposure_s)
+    cases = []
+    for z0 in (-200.0, 60.0):
+        rad, _, _ = r.exposure_radiance(straight_poses(z0=z0), 0.0, exp_cfg.exposure_s)
+        cases.append((rad, ex.led_electrons(cam, exp_cfg, dcfg.led, 0.5)))
+        cases.append((rad, None))
+    edge = np.zeros((cam.height_px, cam.width_px), np.float32)
+    edge[0, -1], edge[5, 3] = 30.0, 2.0
+    cases += [(edge, None), (np.zeros_like(edge), None)]
+    lit = 0
+    for rad, led in cases:
+        got = ex.expected_electrons(rad, cam, exp_cfg, psf, led)
+        if hasattr(rad, "binned"):
+            binned, core = rad.binned * k, rad.core * k
+        else:
+            binned, core = rad * k, None
+        if led is not None:
+            binned = binned + led
+        want = ex.apply_psf(binned, psf, core) + dark
+        assert got.dtype == np.float32 and np.array_equal(got, want)
+        lit += int((got > dark).any())
+    assert lit == len(cases) - 1
+
+
+def test_calibration_outline_mask_keeps_every_pixel_of_the_exact_mask():
+    """The projected-outline mask (board_outline_pixels) is a superset of the per-pixel ray mask
+    (board_pixels) over many views, full size and a quarter size, tilted up to 60 degrees and off
+    centre; it adds no more than a thin ring; and a view rendered through it equals the full cast."""
+    from hdtsim.render.calibration import (_board_scene, board_outline_pixels, board_pixels, calibration_views,
+                                           render_board_radiance)
+    from hdtsim.render.camera_model import RayGrid
+
+    n_views = 0
+    for scale, tilt in ((1.0, 40.0), (0.25, 60.0)):
+        dcfg = DigicamConfig.model_validate({"calibration": {"n_views": 24, "max_tilt_deg": tilt}})
+        cam = CameraModel.from_config(dcfg.camera).scaled(scale)
+        grid = RayGrid(cam)
+        for v in calibration_views(cam, dcfg.calibration, np.random.default_rng(11)):
+            R_bc = v.R_cam_board.inv().as_matrix()
+            o = -R_bc @ np.asarray(v.t_cam_board_m, float)
+            exact = board_pixels(grid, R_bc, o, dcfg.calibration, cam.width_px, cam.height_px)
+            fast = board_outline_pixels(cam, R_bc, o, dcfg.calibration)
+            assert fast is not None and exact.any()
+            assert not (exact & ~fast).any()
+            assert fast.sum() - exact.sum() < 4 * (cam.width_px + cam.height_px)
+            n_views += 1
+    assert n_views == 48
+    # the board behind the camera: no outline mask (the exact mask is used)
+    assert board_outline_pixels(cam, R_bc, -o, dcfg.calibration) is None
+    dcfg = DigicamConfig()
+    cam = CameraModel.from_config(dcfg.camera).scaled(0.5)
+    grid, scene = RayGrid(cam), _board_scene(dcfg.calibration)
+    for v in calibration_views(cam, dcfg.calibration, np.random.default_rng(5))[:2]:
+        for n in (2, 3):
+            np.testing.assert_array_equal(render_board_radiance(cam, dcfg.calibration, v, n, scene, grid),
+                                          render_board_radiance(cam, dcfg.calibration, v, n, scene, grid, cull=False))
+
+
+def test_calibration_radiance_cache_gives_the_same_bytes(tmp_path, monkeypatch):
+    """The views' noise-free radiance is cached by content (render.digicam_cache): a second render of
+    the same camera, board and poses renders nothing and records the same images, byte for byte, as
+    rendering without the cache; the noise is still the run's own; another pose or camera is another
+    key; a damaged entry is a miss."""
+    from hdtsim.render import calibration as cal_mod
+    from hdtsim.render import digicam_cache
+
+    monkeypatch.setenv("HDTSIM_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(digicam_cache, "_MEMORY", {})
+    dcfg = DigicamConfig.model_validate({"calibration": {"n_views": 3}})
+    cam = CameraModel.from_config(dcfg.camera).scaled(0.25)
+    calls = []
+    real = cal_mod.render_board_radiance
+
+    def counted(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(cal_mod, "render_board_radiance", counted)
+
+    def images(cache, views_seed=1, noise_seed=2, camera=cam):
+        return cal_mod.render_calibration_images(camera, dcfg, np.random.default_rng(views_seed),
+                                                 np.random.default_rng(noise_seed), cache=cache)[0]
+
+    ref = images(cache=False)
+    assert len(calls) == 3
+    first = images(cache=True)  # a miss: rendered and stored
+    assert len(calls) == 6 and len(list(digicam_cache.cache_dir().glob("*.npy.z"))) == 1
+    monkeypatch.setattr(digicam_cache, "_MEMORY", {})  # a new process: from the disk
+    second = images(cache=True)
+    assert len(calls) == 6
+    for a, b, c in zip(ref, first, second):
+        assert png_bytes(a) == png_bytes(b) == png_bytes(c)
+    other_noise = images(cache=True, noise_seed=3)
+    assert len(calls) == 6 and any(not np.array_equal(a, b) for a, b in zip(ref, other_noise))
+    images(cache=True, views_seed=4)  # other poses
+    images(cache=True, camera=CameraModel.from_config(dcfg.camera.model_copy(update={"k1": -0.3})).scaled(0.25))
+    assert len(calls) == 12 and len(list(digicam_cache.cache_dir().glob("*.npy.z"))) == 3
+    for p in digicam_cache.cache_dir().glob("*.npy.z"):
+        p.write_bytes(p.read_bytes()[:100])  # damaged on disk
+    monkeypatch.setattr(digicam_cache, "_MEMORY", {})
+    again = images(cache=True)
+    assert len(calls) == 15 and all(png_bytes(a) == png_bytes(b) for a, b in zip(ref, again))
