@@ -197,9 +197,15 @@ def _signature_entries():
         # pipeline/hazards.py _lts_keep / _lts_plane_fit: the LTS C-steps on the active rows in place
         # (Hz and valid Fortran-ordered views, the rows int64, the kept-set weights C-ordered bool)
         _sig("pipeline.hazards", "_trimmed_selection_rows",
-             lambda: [(np.asfortranarray(f(4, 6)), f(4, 6), np.asfortranarray(b(4, 6)), i(4), i(4))]),
+             lambda: [(np.asfortranarray(f(4, 6)), f(4, 6), np.asfortranarray(b(4, 6)), i(4), i(4)),
+                      (f(4, 6), f(4, 6), b(4, 6), i(4), i(4))]),  # the C-ordered rows of _lts_plane_fit's ties
         _sig("pipeline.hazards", "_normal_equations_rows",
-             lambda: [(np.asfortranarray(f(4, 6)), b(4, 6), f(6, 3), i(2), b(4, 6))]),
+             lambda: [(np.asfortranarray(f(4, 6)), b(4, 6), f(6, 3), i(2), b(4, 6)), (f(4, 6), b(4, 6), f(6, 3), i(2), b(4, 6))]),
+        # pipeline/hazards.py _lts_plane_fit (C-ordered Hz and valid; _normal_equations' C-ordered entry above
+        # serves its plain fit): one fused C-step over the active rows, and _plane_mode's probe of einsum's order
+        _sig("pipeline.hazards", "_lts_step_rows",
+             lambda: [(f(4, 6), f(4, 3), f(6, 3), 1, f(0, 6), b(4, 6), i(4), i(4), f(4), b(4, 6))]),
+        _sig("pipeline.hazards", "_disc_plane", lambda: [(f(4, 3), f(6, 3), 1)]),
         # pipeline/attitude.py solve_frame: projection + candidate mask, nearest matching, the LM residuals
         # and their forward-difference Jacobian (D = lights - T (n, 3), c (n, 2), K (3, 3), dist (5,), q (4,))
         _sig("pipeline.attitude", "_project_candidates", lambda: [(f(5, 3), f(3, 3), f(3, 3), f(5), F(0.0), F(640.0), F(480.0))]),
@@ -248,8 +254,10 @@ INNER: dict[str, tuple[str, ...]] = {
     "pipeline.strapdown._expm": ("pipeline.strapdown.integrate",),
     "pipeline.strapdown.gravity_mrf": ("pipeline.strapdown.integrate",),
     "pipeline.hazards._kth_smallest": ("pipeline.hazards._trimmed_selection_rows",),
+    "pipeline.hazards._kth_smallest_in": ("pipeline.hazards._lts_step_rows",),
     "pipeline.hazards._row_normal_equations": ("pipeline.hazards._normal_equations",
-                                               "pipeline.hazards._normal_equations_rows"),
+                                               "pipeline.hazards._normal_equations_rows",
+                                               "pipeline.hazards._lts_step_rows"),
     "pipeline.attitude._pixel": ("pipeline.attitude._project_candidates", "pipeline.attitude._pixel_residuals"),
     "render.digicam_hits._pixel_of": ("render.digicam_hits.touch_small_pixels", "render.digicam_hits.accumulate_hits"),
     "render.digicam_hits._pixel_weights": ("render.digicam_hits.splat_psf",),

@@ -310,6 +310,160 @@ def _normal_equations_rows(Hz: np.ndarray, sel: np.ndarray, A1: np.ndarray, rows
     return M, y, changed
 
 
+@njit(cache=True, nogil=True)
+def _kth_smallest_in(a: np.ndarray, lo: int, hi: int, k: int) -> float:
+    """The k-th smallest (0-based) of a[:n] given that a[lo:hi + 1] holds it and every value before lo
+    (after hi) is below (not below) the ones in it: quickselect on a[lo:hi + 1] (_kth_smallest's)."""
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if a[mid] < a[lo]:
+            a[mid], a[lo] = a[lo], a[mid]
+        if a[hi] < a[lo]:
+            a[hi], a[lo] = a[lo], a[hi]
+        if a[hi] < a[mid]:
+            a[hi], a[mid] = a[mid], a[hi]
+        pivot = a[mid]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return a[k]
+
+
+@njit(cache=True, nogil=True)
+def _disc_plane(coef: np.ndarray, A1: np.ndarray, mode: int) -> np.ndarray:
+    """(N, m) a + b du + c dv at the disc's bins, summed in the order `mode` names (_plane_mode)."""
+    N, m = coef.shape[0], A1.shape[0]
+    out = np.empty((N, m))
+    for n in range(N):
+        c0, c1, c2 = coef[n, 0], coef[n, 1], coef[n, 2]
+        for k in range(m):
+            if mode == 1:
+                out[n, k] = (c0 * A1[k, 0] + c2 * A1[k, 2]) + c1 * A1[k, 1]
+            else:
+                out[n, k] = (c0 * A1[k, 0] + c1 * A1[k, 1]) + c2 * A1[k, 2]
+    return out
+
+
+_PLANE_MODE: list[int] = []
+
+
+def _plane_mode() -> int:
+    """How this machine's numpy sums np.einsum("...i,ki->...k", coef, A1) (a 3-term dot product whose
+    order numpy's SIMD dispatch picks): 1 = (c0 a0 + c2 a2) + c1 a1 (AVX-512's lane reduction), 2 =
+    (c0 a0 + c1 a1) + c2 a2 (AVX2's), found once per process by comparing _disc_plane with einsum bit
+    for bit on random inputs; 0 where neither agrees: the LTS step then reads einsum's plane."""
+    if not _PLANE_MODE:
+        rng = np.random.default_rng(12345)
+        A1 = np.column_stack([np.ones(4096), rng.normal(size=4096) * 3, rng.normal(size=4096) * 3])
+        A1[::7, 1] = 0.0
+        A1[::5, 2] = 0.0
+        coef = rng.normal(size=(64, 3)) * np.array([2.0, 0.3, 0.3])
+        ref = np.einsum("...i,ki->...k", coef, A1)
+        mode = 0
+        for cand in (1, 2):
+            if np.array_equal(_disc_plane(coef, A1, cand), ref):
+                mode = cand
+                break
+        _PLANE_MODE.append(mode)
+    return _PLANE_MODE[0]
+
+
+@njit(cache=True, nogil=True)
+def _lts_step_rows(Hz: np.ndarray, coef: np.ndarray, A1: np.ndarray, mode: int, plane: np.ndarray,
+                   valid: np.ndarray, keep_n: np.ndarray, rows: np.ndarray, t_prev: np.ndarray,
+                   w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One C-step of the rows `rows` of (N, m) Hz / valid read in place: per row n, the plane of coef[n]
+    at the disc's bins (summed as np.einsum sums it, `mode` of _plane_mode; mode 0: row r of `plane`,
+    einsum's), the `keep_n[n]` valid bins of smallest |Hz - plane| (_trimmed_selection_rows' set: the
+    k-th smallest residual by quickselect, first partitioned around the row's previous threshold
+    t_prev[n], which it then updates), the normal equations over them (_row_normal_equations: the same
+    sums in the same order) and whether the set changed from w[n], which it then replaces. Rows where
+    a tie at the keep_n-th residual or a NaN leaves the set to how a sort breaks ties are flagged
+    `undecided` (M, y, changed and w not set): the caller ranks them with np.argsort, as the reference.
+    Returns (M, y, changed, undecided)."""
+    R = rows.size
+    m = Hz.shape[1]
+    M = np.zeros((R, 3, 3))
+    y = np.zeros((R, 3))
+    changed = np.zeros(R, dtype=np.bool_)
+    undecided = np.zeros(R, dtype=np.bool_)
+    sel = np.zeros((1, m), dtype=np.bool_)
+    res = np.empty(m)
+    buf = np.empty(m)
+    for r in range(R):
+        n = rows[r]
+        kn = keep_n[n]
+        c0, c1, c2 = coef[n, 0], coef[n, 1], coef[n, 2]
+        cnt = 0
+        nan = False
+        for k in range(m):
+            if valid[n, k]:
+                if mode == 1:
+                    p = (c0 * A1[k, 0] + c2 * A1[k, 2]) + c1 * A1[k, 1]
+                elif mode == 2:
+                    p = (c0 * A1[k, 0] + c1 * A1[k, 1]) + c2 * A1[k, 2]
+                else:
+                    p = plane[r, k]
+                e = abs(Hz[n, k] - p)
+                nan |= np.isnan(e)
+                res[k] = e
+                buf[cnt] = e
+                cnt += 1
+        if cnt > 0 and kn > 0 and nan:
+            undecided[r] = True
+            continue
+        if kn <= 0 or cnt == 0:  # nothing kept
+            for k in range(m):
+                sel[0, k] = False
+        elif kn >= cnt:  # every valid bin ranks below keep_n
+            for k in range(m):
+                sel[0, k] = valid[n, k]
+        else:
+            kk = kn - 1
+            lo, hi = 0, cnt - 1
+            tp = t_prev[n]
+            if tp == tp:  # the previous threshold splits the residuals first (the result is the same)
+                i = 0
+                for j in range(cnt):
+                    if buf[j] < tp:
+                        buf[i], buf[j] = buf[j], buf[i]
+                        i += 1
+                if kk < i:
+                    hi = i - 1
+                else:
+                    lo = i
+            t = _kth_smallest_in(buf, lo, hi, kk)
+            t_prev[n] = t
+            c = 0
+            for k in range(m):
+                s = valid[n, k] and res[k] <= t
+                sel[0, k] = s
+                if s:
+                    c += 1
+            if c > kn:  # the keep_n-th and a later residual tie
+                undecided[r] = True
+                continue
+        _row_normal_equations(Hz, n, sel, 0, A1, M, y, r)
+        for k in range(m):
+            if sel[0, k] != w[n, k]:
+                changed[r] = True
+                w[n, k] = sel[0, k]
+    return M, y, changed, undecided
+
+
 def _lts_keep(Hz: np.ndarray, plane: np.ndarray, valid: np.ndarray, keep_n: np.ndarray,
               rows: np.ndarray | None = None) -> np.ndarray:
     """(rank of |Hz - plane| along each row < keep_n) & valid, the rank by np.argsort (invalid bins
@@ -338,15 +492,28 @@ def _lts_plane_fit(Hz: np.ndarray, valid: np.ndarray, A1: np.ndarray, coverage: 
     """Least trimmed squares by C-steps, started from the plain fit: keep the ceil(coverage * n) bins
     of smallest residual, refit, until the kept set stops changing or after `steps` C-steps. Each row
     is its own problem, so a row whose kept set stopped changing (a fixed point) leaves the iteration;
-    the result is the one of iterating all rows together until all have stopped. The active rows are
-    read in place by the two kernels of a step (selection, normal equations), never copied out."""
+    the result is the one of iterating all rows together until all have stopped. A step is one kernel
+    over the active rows (`_lts_step_rows`: the plane at the disc's bins, the kept set, its normal
+    equations and whether it changed), read in place from C-ordered copies of Hz and valid (a row's
+    bins contiguous); rows whose kept set a tie or a NaN leaves to np.argsort go through `_lts_keep`'s
+    rank. The 3x3 solves stay numpy's batched LAPACK call."""
+    Hz = np.ascontiguousarray(Hz)
+    valid = np.ascontiguousarray(valid)
     coef = _plane_fit(Hz, valid, A1)
     keep_n = np.ceil(coverage * valid.sum(axis=1)).astype(np.int64)
     w = valid.copy()
     active = np.arange(len(Hz))
+    mode = _plane_mode()
+    t_prev = np.full(len(Hz), np.nan)  # each row's last trimming threshold: the next step's first pivot
+    no_plane = np.zeros((0, Hz.shape[1]))
     for _ in range(steps):
-        sel = _lts_keep(Hz, np.einsum("...i,ki->...k", coef[active], A1), valid, keep_n, active)
-        M, y, changed = _normal_equations_rows(Hz, sel, A1, active, w)
+        plane = no_plane if mode else np.einsum("...i,ki->...k", coef[active], A1)
+        M, y, changed, undecided = _lts_step_rows(Hz, coef, A1, mode, plane, valid, keep_n, active, t_prev, w)
+        und = np.nonzero(undecided)[0]
+        if len(und):  # ties or NaN residuals: the kept set by np.argsort's rank, as the reference
+            n = active[und]
+            sel = _lts_keep(Hz, np.einsum("...i,ki->...k", coef[n], A1), valid, keep_n, n)
+            M[und], y[und], changed[und] = _normal_equations_rows(Hz, sel, A1, n, w)
         coef[active] = _solve3(M, y)  # numpy's batched LAPACK solve, as the plain fit
         active = active[changed]
         if not len(active):
