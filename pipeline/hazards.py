@@ -377,7 +377,7 @@ def _plane_mode() -> int:
             if np.array_equal(_disc_plane(coef, A1, cand), ref):
                 mode = cand
                 break
-        _PLANE_MODE.append(mode)
+        _PLANE_MODE.append(mode)  # two threads racing here append the same mode: [0] is it
     return _PLANE_MODE[0]
 
 

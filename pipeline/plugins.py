@@ -78,6 +78,12 @@ def _import(kind: str, spec: str) -> Callable[..., Any]:
     return obj
 
 
+def is_builtin(kind: str, spec: str) -> bool:
+    """Whether `spec` names this package's own implementation (not a user's: those may not be safe to
+    call from several threads at once, pipeline/parallel.py)."""
+    return not is_import_path(spec) and spec in BUILTIN.get(kind, {}) and spec not in _REGISTERED.get(kind, {})
+
+
 def resolve(kind: str, spec: str) -> Callable[..., Any]:
     """The callable for a stage spec: a registered name or 'package.module:callable'."""
     if kind not in BUILTIN:

@@ -39,6 +39,8 @@ from hdtsim.pipeline import io as pio
 from hdtsim.pipeline.calibration import Calibration
 from hdtsim.pipeline.chain import DigicamAttitude, Recordings, TruthPosition
 from hdtsim.pipeline.config import PipelineConfig
+from hdtsim.pipeline.parallel import run_jobs, thread_workers
+from hdtsim.pipeline.plugins import is_builtin
 
 
 # what process() reads (relative to the run): the inputs a manifest records for the stage
@@ -420,6 +422,10 @@ def _points_maps_sites(job: _Job, rec: Recordings) -> None:
             res.skipped[f"points_{name}"] = f"no map frame: {exc} (sensors/survey.csv, pipeline.hazards.plane_kinds)"
         return
     res.summary["map"] = chain.map_summary(frame, extent, len(lidar["t_s"]))
+    # the corrected returns of every trajectory, then their hazard maps and sites (independent of one
+    # another: on threads where CPUs are idle, pipeline/parallel.py), then the products in the order the
+    # one-by-one loop wrote them (the same files, products list, skipped and summary entries)
+    corrected: list[tuple[str, np.ndarray, float]] = []
     for name in cfg.motion_correct:
         if name == "exact":
             res.skipped["points_exact"] = "the exact trajectory is the simulator's truth: the pipeline does not read truth/"
@@ -429,13 +435,21 @@ def _points_maps_sites(job: _Job, rec: Recordings) -> None:
             res.skipped[f"points_{name}"] = f"no {name} trajectory ({res.skipped.get(name, 'not computed')})"
             continue
         job.say(f"motion correction + hazards ({name})")
-        with job.timer(f"motion_correction.{name}"):
-            pts = chain.correct_points(lidar["t_s"], lidar["points_l_m"], traj, rec.alignment.poses["lidar"], cfg)
+        t0 = time.perf_counter()
+        pts = chain.correct_points(lidar["t_s"], lidar["points_l_m"], traj, rec.alignment.poses["lidar"], cfg)
+        corrected.append((name, pts, time.perf_counter() - t0))
+    oks = [np.all(np.isfinite(pts), axis=1) for _, pts, _ in corrected]
+    jobs = [lambda pts=pts, ok=ok: chain.hazards_and_site(pts[ok], frame, extent, cfg)
+            for (_, pts, _), ok in zip(corrected, oks)]
+    threads = (thread_workers(len(jobs)) if is_builtin("hazards", cfg.hazards.impl)
+               and is_builtin("site", cfg.site.impl) else 1)  # a user's plug-in runs here, one at a time
+    outcomes = run_jobs(jobs, threads)
+    for (name, pts, t_mc), ok, out in zip(corrected, oks, outcomes):
+        res.timings_s[f"motion_correction.{name}"] = res.timings_s.get(f"motion_correction.{name}", 0.0) + t_mc
         with job.timer(f"write_points.{name}"):
             job.wrote(pio.write_points(job.run, name, lidar["pulse"], lidar["t_s"], lidar["frame"], pts))
-        ok = np.all(np.isfinite(pts), axis=1)
-        with job.timer(f"hazards.{name}"):
-            maps, site = chain.hazards_and_site(pts[ok], frame, extent, cfg)
+        res.timings_s[f"hazards.{name}"] = res.timings_s.get(f"hazards.{name}", 0.0) + out.seconds
+        maps, site = out.get()
         job.wrote(pio.write_maps(job.run, name, maps))
         job.wrote(pio.write_site(job.run, name, site))
         res.summary[f"hazards.{name}"] = chain.hazard_summary(int(ok.sum()), maps, site)

@@ -26,6 +26,8 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
+from hdtsim.core.cpus import idle_cpus as _idle_cpus  # the one measurement, shared with pipeline/
+
 _STYLE = """
 body{font-family:-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;max-width:1100px;color:#222;
 line-height:1.45;padding:0 1em}
@@ -113,28 +115,6 @@ _FORKED_JOBS: list[FigureJob] = []  # the jobs a forked worker reads (inherited,
 
 def _render_forked(i: int) -> bytes:
     return _FORKED_JOBS[i].png()
-
-
-def _idle_cpus(interval_s: float = 0.05) -> float | None:
-    """CPUs left idle by every process over the next `interval_s` (this one sleeps meanwhile, so its
-    own earlier work does not count, unlike the load average); None where it cannot be measured."""
-    try:
-        import time
-
-        import psutil
-
-        def idle_total():
-            t = psutil.cpu_times()
-            idle = t.idle + getattr(t, "iowait", 0.0)
-            return idle, sum(t)
-
-        i0, t0 = idle_total()
-        time.sleep(interval_s)
-        i1, t1 = idle_total()
-        n = psutil.cpu_count() or 1
-        return n * (i1 - i0) / (t1 - t0) if t1 > t0 else None
-    except Exception:  # no psutil or no CPU accounting here: do not guess
-        return None
 
 
 def figure_workers(n_jobs: int) -> int:
