@@ -52,7 +52,7 @@ class Outcome:
         return self.value
 
 
-def _timed(fn: Callable[[], Any]) -> Outcome:
+def timed(fn: Callable[[], Any]) -> Outcome:
     t0 = time.perf_counter()
     try:
         return Outcome(fn(), None, time.perf_counter() - t0)
@@ -63,6 +63,6 @@ def _timed(fn: Callable[[], Any]) -> Outcome:
 def run_jobs(jobs: Sequence[Callable[[], Any]], workers: int) -> list[Outcome]:
     """Each job's Outcome, in the jobs' order; on `workers` threads (1: here, in order)."""
     if workers < 2 or len(jobs) < 2:
-        return [_timed(fn) for fn in jobs]
+        return [timed(fn) for fn in jobs]
     with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="hdtsim-pipeline") as pool:
-        return list(pool.map(_timed, jobs))
+        return list(pool.map(timed, jobs))

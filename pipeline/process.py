@@ -26,6 +26,7 @@ writes it: a damaged recording is not silently treated as an absent one.
 from __future__ import annotations
 
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -39,7 +40,7 @@ from hdtsim.pipeline import io as pio
 from hdtsim.pipeline.calibration import Calibration
 from hdtsim.pipeline.chain import DigicamAttitude, Recordings, TruthPosition
 from hdtsim.pipeline.config import PipelineConfig
-from hdtsim.pipeline.parallel import run_jobs, thread_workers
+from hdtsim.pipeline.parallel import Outcome, run_jobs, thread_workers, timed
 from hdtsim.pipeline.plugins import is_builtin
 
 
@@ -95,6 +96,8 @@ class _Job:
     res: ProcessResult
     say: Callable[[str], None]
     lidar: dict[str, Any] | None = None  # sensors/lidar.parquet once read (LIDAR navigation, motion correction)
+    ahead: Future | None = None  # the IMU-side filters computing on a thread meanwhile (_start_nav_ahead)
+    pre: dict[str, Outcome] = field(default_factory=dict)  # what they computed, by step (_ahead)
 
     def timer(self, name: str) -> _Timer:
         return _Timer(self.res.timings_s, name)
@@ -115,6 +118,22 @@ class _Job:
             return reader()
         except _READ_ERRORS as exc:
             raise _damaged(self.run, rel, exc) from None
+
+
+def _ahead(job: _Job, key: str, fn: Callable[[], Any], timer: str | None = None) -> Any:
+    """fn(), or the value the thread of _start_nav_ahead computed for step `key` (its exception raised
+    here, where fn would have raised it); `timer`: the timing the step's own seconds go to."""
+    if job.ahead is not None:  # the first step that needs the filters waits for them
+        job.pre, job.ahead = job.ahead.result().get(), None
+    out = job.pre.pop(key, None)
+    if out is None:
+        if timer is None:
+            return fn()
+        with job.timer(timer):
+            return fn()
+    if timer is not None:
+        job.res.timings_s[timer] = job.res.timings_s.get(timer, 0.0) + out.seconds
+    return out.get()
 
 
 def _damaged(run: RunDir, rel: str, exc: BaseException) -> InputError:
@@ -151,9 +170,15 @@ def process(run: RunDir | str, cfg: PipelineConfig = PipelineConfig(), progress=
     with job.timer("read_inputs"):
         rec = _read_recordings(job)
     tp = _truth_position(job, rec)
-    digi = _truth_attitude(job, rec, tp)
-    job.say("trajectories")
-    _trajectories(job, rec, tp, digi)
+    pool: list[ThreadPoolExecutor] = []
+    try:
+        digi = _truth_attitude(job, rec, tp, pool)
+        job.say("trajectories")
+        _trajectories(job, rec, tp, digi)
+    finally:
+        for p in pool:  # on an error before the filters were needed: let them finish, discard them
+            p.shutdown(wait=True)
+        job.ahead = None
     _points_maps_sites(job, rec)
     res = job.res
     res.timings_s["total"] = float(sum(v for k, v in res.timings_s.items() if k != "total"))
@@ -215,8 +240,10 @@ def _skip_truth_attitude(job: _Job, truth_attitude: str, cause: str, calibration
     job.res.skipped["truth_truth"] = "no digicam attitude: " + cause
 
 
-def _truth_attitude(job: _Job, rec: Recordings, tp: TruthPosition | None) -> DigicamAttitude | None:
-    """Calibration and the digicam attitude, or None with the reasons recorded."""
+def _truth_attitude(job: _Job, rec: Recordings, tp: TruthPosition | None,
+                    pool: list[ThreadPoolExecutor]) -> DigicamAttitude | None:
+    """Calibration and the digicam attitude, or None with the reasons recorded (the IMU-side filters
+    computing meanwhile on a thread of `pool` where a CPU is idle, _start_nav_ahead)."""
     if "truth_truth" not in job.cfg.trajectories:
         job.res.skipped["truth_truth"] = "not in pipeline.trajectories"
         return None
@@ -235,6 +262,7 @@ def _truth_attitude(job: _Job, rec: Recordings, tp: TruthPosition | None) -> Dig
     T_bench_cam = _calibration(job, rec)
     if job.res.calibration is None:
         return None
+    _start_nav_ahead(job, rec, pool)
     return _digicam(job, rec, tp, T_bench_cam)
 
 
@@ -325,7 +353,7 @@ def _trajectories(job: _Job, rec: Recordings, tp: TruthPosition | None, digi: Di
                 res.skipped["truth_truth"] = str(exc)
     # sensors/imu.parquet is read once, for the IMU-alone and the LIDAR-aided filters
     wanted = [n for n in ("flight", "flight_truth", *_LIDAR_NAV) if n in cfg.trajectories]
-    imu = job.read(_IMU, lambda: pio.read_imu(job.run)) if wanted else None
+    imu = _ahead(job, "imu", lambda: job.read(_IMU, lambda: pio.read_imu(job.run))) if wanted else None
     if "flight" in cfg.trajectories or "flight_truth" in cfg.trajectories:
         _flight(job, rec, tp, imu)
     for name in _LIDAR_NAV:
@@ -348,9 +376,9 @@ def _flight(job: _Job, rec: Recordings, tp: TruthPosition | None, imu) -> None:
                 res.skipped[name] = job.missing(_IMU)
         return
     job.say("flight (IMU navigation)")
-    with job.timer("flight"):
-        t_imu, dth, dv = imu
-        nav, nav_traj = chain.flight(t_imu, dth, dv, rec.sled_survey, rec.alignment, cfg)
+    t_imu, dth, dv = imu
+    nav, nav_traj = _ahead(job, "flight", lambda: chain.flight(t_imu, dth, dv, rec.sled_survey, rec.alignment, cfg),
+                           "flight")
     res.summary["navigation"] = chain.navigation_summary(nav, len(t_imu))
     if "flight" in cfg.trajectories:
         res.trajectories["flight"] = nav_traj
@@ -372,13 +400,60 @@ def _read_lidar(job: _Job) -> dict[str, Any] | None:
     return job.lidar
 
 
+def _start_nav_ahead(job: _Job, rec: Recordings, pool: list[ThreadPoolExecutor]) -> None:
+    """Where a CPU is idle (pipeline/parallel.py) and the navigation is the built-in one: compute the
+    IMU-side steps of _trajectories (read sensors/imu.parquet, flight, read sensors/lidar.parquet,
+    lidar_aided, lidar_trn: none of them needs the digicam) on a thread while this one solves the
+    digicam attitude. Each step's value or exception is kept (parallel.Outcome) and handed over where
+    _trajectories takes it (_ahead), in the same order, with the same skips, errors and products; the
+    steps are pure (reads and arrays), so their results are the ones computed here."""
+    cfg = job.cfg
+    wanted = [n for n in ("flight", "flight_truth", *_LIDAR_NAV) if n in cfg.trajectories]
+    if (not wanted or _lacking(job, rec, _ALIGN, _SLED) is not None or not is_builtin("navigation", cfg.navigation.impl)
+            or thread_workers(2) < 2):
+        return
+    pool.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="hdtsim-nav"))
+    job.ahead = pool[0].submit(timed, lambda: _nav_steps(job, rec, wanted))
+
+
+def _nav_steps(job: _Job, rec: Recordings, wanted: list[str]) -> dict[str, Outcome]:
+    """The IMU-side steps of _trajectories in its order, each an Outcome; stops at the first that
+    _trajectories could not get past (an unreadable input, an error that is not a skip)."""
+    cfg, run = job.cfg, job.run
+    out: dict[str, Outcome] = {}
+    imu = out["imu"] = timed(lambda: job.read(_IMU, lambda: pio.read_imu(run)))
+    if imu.error is not None or imu.value is None:
+        return out
+    if "flight" in cfg.trajectories or "flight_truth" in cfg.trajectories:
+        t_imu, dth, dv = imu.value
+        fl = out["flight"] = timed(lambda: chain.flight(t_imu, dth, dv, rec.sled_survey, rec.alignment, cfg))
+        if fl.error is not None:
+            return out
+    names = [n for n in _LIDAR_NAV if n in wanted]
+    if not names:
+        return out
+    lid = out["read_lidar"] = timed(lambda: job.read("sensors/lidar.parquet", lambda: pio.read_lidar(run))
+                                    if pio.lidar_available(run) else None)
+    if lid.error is not None or lid.value is None:
+        return out
+    for name in names:
+        if name == "lidar_trn" and _lacking(job, rec, _SURVEY) is not None:
+            continue
+        nav = out[name] = timed(lambda name=name: chain.lidar_navigation(
+            name, *imu.value, lid.value, rec.survey, rec.sled_survey, rec.alignment, cfg))
+        if nav.error is not None and not isinstance(nav.error, ValueError):
+            return out
+    return out
+
+
 def _lidar_nav(job: _Job, rec: Recordings, name: str, imu) -> None:
     """lidar_aided / lidar_trn: the IMU filter updated by the LIDAR frames; writes registration_<name>.parquet
     (`imu`: sensors/imu.parquet as read, None: absent)."""
     cfg, res = job.cfg, job.res
     why = job.missing(_IMU) if imu is None else None
-    with job.timer("read_lidar"):
-        lidar = _read_lidar(job) if why is None else None
+    lidar = _ahead(job, "read_lidar", lambda: _read_lidar(job), "read_lidar") if why is None else None
+    if job.lidar is None:
+        job.lidar = lidar
     if why is None and lidar is None:
         why = "no sensors/lidar.parquet (the scan stage has not run)"
     if why is None and name == "lidar_trn":
@@ -387,12 +462,12 @@ def _lidar_nav(job: _Job, rec: Recordings, name: str, imu) -> None:
         res.skipped[name] = why
         return
     job.say(f"{name} (IMU + LIDAR navigation)")
-    with job.timer(name):
-        try:
-            out, traj = chain.lidar_navigation(name, *imu, lidar, rec.survey, rec.sled_survey, rec.alignment, cfg)
-        except ValueError as exc:
-            res.skipped[name] = str(exc)
-            return
+    try:
+        out, traj = _ahead(job, name, lambda: chain.lidar_navigation(name, *imu, lidar, rec.survey, rec.sled_survey,
+                                                                     rec.alignment, cfg), name)
+    except ValueError as exc:
+        res.skipped[name] = str(exc)
+        return
     res.trajectories[name] = traj
     res.summary[name] = out.summary()
     job.wrote(pio.write_registration(job.run, name, out.table()))
