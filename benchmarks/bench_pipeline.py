@@ -15,6 +15,12 @@ site_<name>.json): "identical" means bit for bit.
 
     .venv/bin/python benchmarks/bench_pipeline.py RUN --parts [--repeat 5]
 
+With --threads, the whole process() on a copy of RUN, alternating the serial chain and the default one
+(the IMU-side steps ahead of the digicam attitude and the hazard maps on threads where CPUs are idle:
+pipeline/parallel.py): median wall and CPU seconds of each, with the load average.
+
+    .venv/bin/python benchmarks/bench_pipeline.py RUN --threads [--repeat 3]
+
 Without one, the chain's pure modules are timed on hdt1b-sized synthetic inputs: 30 s of 400 Hz IMU,
 100 Hz LDM over a 760 m track, 300 digicam frames of 30 lights, 70 000 LIDAR samples, a 65 m x 12 m map.
 
@@ -192,6 +198,7 @@ def main_parts(root: str, repeat: int) -> None:
         tp, chain.light_positions(rec.survey), cal.camera(), T_bench_cam, rec.alignment.poses["retro"],
         rec.sled_survey.T_mrf_bench.rotation, cfg), same_attitude)
     frame, extent = chain.map_frame(rec.survey, rec.sled_survey, cfg.hazards)
+    map_jobs = []
     for name in cfg.motion_correct:
         path = run.products / f"points_{name}.parquet"
         if not path.exists():
@@ -213,11 +220,52 @@ def main_parts(root: str, repeat: int) -> None:
             return "identical to the run's maps and site" if same else "DIFFERS from the run's maps or site"
 
         part(f"hazards + site ({name})", lambda: chain.hazards_and_site(pts, frame, extent, cfg), same_maps)
+        map_jobs.append(lambda pts=pts: chain.hazards_and_site(pts, frame, extent, cfg))
+    if len(map_jobs) > 1:  # as process() runs them: on the threads pipeline/parallel.py allows now
+        from hdtsim.pipeline.parallel import run_jobs, thread_workers
+
+        n = thread_workers(len(map_jobs))
+        part(f"hazards + site, {len(map_jobs)} maps, {n} thread(s)", lambda: [o.get() for o in run_jobs(map_jobs, n)])
     print(f"  {'sum of the parts':34s} {sum(r[1] for r in rows):7.3f} s wall {sum(r[2] for r in rows):7.3f} s CPU")
 
 
+def main_threads(root: str, repeat: int) -> None:
+    """The whole process() on a copy of RUN, alternating serial (pipeline/parallel.py's thread count
+    forced to 1) and as it runs by default (threads where CPUs are idle); the median wall and CPU
+    seconds (all threads) of each after one warm-up call, with the load average."""
+    import os
+    import shutil
+    import tempfile
+
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.pipeline import process as proc
+    from hdtsim.pipeline.config import PipelineConfig
+
+    auto = proc.thread_workers
+    with tempfile.TemporaryDirectory() as tmp:
+        run = RunDir(shutil.copytree(root, Path(tmp) / "run"))
+        cfg = PipelineConfig.model_validate(run.read_manifest().get("config", {}).get("pipeline") or {})
+        proc.process(run, cfg)  # warm-up
+        out: dict[str, list[tuple[float, float, float]]] = {"serial": [], "threads": []}
+        for _ in range(repeat):
+            for mode in out:
+                proc.thread_workers = (lambda n: 1) if mode == "serial" else auto
+                load = os.getloadavg()[0]
+                w0, c0 = time.perf_counter(), time.process_time()
+                proc.process(run, cfg)
+                out[mode].append((time.perf_counter() - w0, time.process_time() - c0, load))
+        proc.thread_workers = auto
+    print(f"process() on {root}; {os.cpu_count()} cores; {repeat} alternating pairs")
+    for mode, rows in out.items():
+        w, c, ld = (np.array(v) for v in zip(*rows))
+        print(f"  {mode:8s} wall {np.median(w):6.2f} s (min {w.min():.2f})  CPU {np.median(c):6.2f} s (min {c.min():.2f})"
+              f"  load {ld.min():.1f}-{ld.max():.1f}")
+
+
 if __name__ == "__main__":
-    if len(sys.argv) > 2 and sys.argv[2] == "--parts":
+    if len(sys.argv) > 2 and sys.argv[2] == "--threads":
+        main_threads(sys.argv[1], int(sys.argv[4]) if len(sys.argv) > 4 and sys.argv[3] == "--repeat" else 3)
+    elif len(sys.argv) > 2 and sys.argv[2] == "--parts":
         main_parts(sys.argv[1], int(sys.argv[4]) if len(sys.argv) > 4 and sys.argv[3] == "--repeat" else 3)
     elif len(sys.argv) > 1:
         main_run(sys.argv[1])
