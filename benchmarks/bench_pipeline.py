@@ -15,6 +15,13 @@ site_<name>.json): "identical" means bit for bit.
 
     .venv/bin/python benchmarks/bench_pipeline.py RUN --parts [--repeat 5]
 
+With --warm, process() on a copy of RUN once, then --repeat N (default 2) more times in the same
+process: each warm call's wall and CPU seconds with the load average, and each step's median time (the
+figures of docs/pipeline.md's third round; for main's code, run this file with its checkout first on
+PYTHONPATH).
+
+    .venv/bin/python benchmarks/bench_pipeline.py RUN --warm [--repeat 2]
+
 With --threads, the whole process() on a copy of RUN, alternating the serial chain and the default one
 (the IMU-side steps ahead of the digicam attitude and the hazard maps on threads where CPUs are idle:
 pipeline/parallel.py): median wall and CPU seconds of each, with the load average.
@@ -229,6 +236,38 @@ def main_parts(root: str, repeat: int) -> None:
     print(f"  {'sum of the parts':34s} {sum(r[1] for r in rows):7.3f} s wall {sum(r[2] for r in rows):7.3f} s CPU")
 
 
+def main_warm(root: str, repeat: int) -> None:
+    """process() 1 + `repeat` times on a copy of RUN in this process; the warm calls' wall and CPU
+    seconds (all threads), the load average before each, and the median of each step's timing."""
+    import json
+    import os
+    import shutil
+    import tempfile
+
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.pipeline.config import PipelineConfig
+    from hdtsim.pipeline.process import process
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        run = RunDir(shutil.copytree(root, Path(tmp) / "run"))
+        cfg = PipelineConfig.model_validate(run.read_manifest().get("config", {}).get("pipeline") or {})
+        for i in range(1 + repeat):
+            load = os.getloadavg()[0]
+            w0, c0 = time.perf_counter(), time.process_time()
+            res = process(run, cfg)
+            if i:
+                rows.append({"wall_s": time.perf_counter() - w0, "cpu_s": time.process_time() - c0, "load": load,
+                             "timings_s": res.timings_s})
+    for r in rows:
+        print(f"  warm call: wall {r['wall_s']:6.2f} s  CPU {r['cpu_s']:6.2f} s  load {r['load']:.1f}")
+    steps: dict[str, list[float]] = {}
+    for r in rows:
+        for k, v in r["timings_s"].items():
+            steps.setdefault(k.split(".")[0], [0.0] * len(rows))[rows.index(r)] += v
+    print("  median per step (s):", json.dumps({k: round(float(np.median(v)), 3) for k, v in steps.items()}))
+
+
 def main_threads(root: str, repeat: int) -> None:
     """The whole process() on a copy of RUN, alternating serial (pipeline/parallel.py's thread count
     forced to 1) and as it runs by default (threads where CPUs are idle); the median wall and CPU
@@ -263,7 +302,9 @@ def main_threads(root: str, repeat: int) -> None:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) > 2 and sys.argv[2] == "--threads":
+    if len(sys.argv) > 2 and sys.argv[2] == "--warm":
+        main_warm(sys.argv[1], int(sys.argv[4]) if len(sys.argv) > 4 and sys.argv[3] == "--repeat" else 2)
+    elif len(sys.argv) > 2 and sys.argv[2] == "--threads":
         main_threads(sys.argv[1], int(sys.argv[4]) if len(sys.argv) > 4 and sys.argv[3] == "--repeat" else 3)
     elif len(sys.argv) > 2 and sys.argv[2] == "--parts":
         main_parts(sys.argv[1], int(sys.argv[4]) if len(sys.argv) > 4 and sys.argv[3] == "--repeat" else 3)
