@@ -18,6 +18,11 @@ writes each product to RUN/products/ as soon as it exists, times every step and 
 skipped. Every trajectory product describes the optical bench frame B: (R_mrf_bench, t_mrf_bench),
 so it compares directly with truth/trajectory.parquet.
 
+Where CPUs are idle (pipeline/parallel.py), the IMU-side steps (flight, lidar_aided, lidar_trn and
+their reads) run on a thread beside the digicam attitude, and the hazard maps of the trajectories on
+threads; each step's result or error is taken where the serial order takes it, so the products, the
+order they are written in and process.json are the same (docs/pipeline.md, "Speed (issue 16)").
+
 A missing input skips what depends on it (recorded, with the reason, in the returned result and in
 products/process.json); nothing is invented. An input that is there but cannot be read (truncated,
 corrupt, of the wrong form) stops the chain with an InputError naming the file and the stage that
