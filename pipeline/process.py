@@ -103,6 +103,7 @@ class _Job:
     lidar: dict[str, Any] | None = None  # sensors/lidar.parquet once read (LIDAR navigation, motion correction)
     ahead: Future | None = None  # the IMU-side filters computing on a thread meanwhile (_start_nav_ahead)
     pre: dict[str, Outcome] = field(default_factory=dict)  # what they computed, by step (_ahead)
+    threads: int | None = None  # thread_workers' answer, measured once per call (_thread_count)
 
     def timer(self, name: str) -> _Timer:
         return _Timer(self.res.timings_s, name)
@@ -123,6 +124,15 @@ class _Job:
             return reader()
         except _READ_ERRORS as exc:
             raise _damaged(self.run, rel, exc) from None
+
+
+def _thread_count(job: _Job, n_jobs: int) -> int:
+    """Threads for `n_jobs` independent steps: pipeline.parallel.thread_workers, asked once per
+    process() call (its idle-CPU measurement sleeps 50 ms) for the most any step here uses (4)."""
+    if job.threads is None:
+        job.threads = thread_workers(4)
+    n = min(job.threads, n_jobs)
+    return n if n >= 2 else 1
 
 
 def _ahead(job: _Job, key: str, fn: Callable[[], Any], timer: str | None = None) -> Any:
@@ -415,7 +425,7 @@ def _start_nav_ahead(job: _Job, rec: Recordings, pool: list[ThreadPoolExecutor])
     cfg = job.cfg
     wanted = [n for n in ("flight", "flight_truth", *_LIDAR_NAV) if n in cfg.trajectories]
     if (not wanted or _lacking(job, rec, _ALIGN, _SLED) is not None or not is_builtin("navigation", cfg.navigation.impl)
-            or thread_workers(2) < 2):
+            or _thread_count(job, 2) < 2):
         return
     pool.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="hdtsim-nav"))
     job.ahead = pool[0].submit(timed, lambda: _nav_steps(job, rec, wanted))
@@ -521,7 +531,7 @@ def _points_maps_sites(job: _Job, rec: Recordings) -> None:
     oks = [np.all(np.isfinite(pts), axis=1) for _, pts, _ in corrected]
     jobs = [lambda pts=pts, ok=ok: chain.hazards_and_site(pts[ok], frame, extent, cfg)
             for (_, pts, _), ok in zip(corrected, oks)]
-    threads = (thread_workers(len(jobs)) if is_builtin("hazards", cfg.hazards.impl)
+    threads = (_thread_count(job, len(jobs)) if is_builtin("hazards", cfg.hazards.impl)
                and is_builtin("site", cfg.site.impl) else 1)  # a user's plug-in runs here, one at a time
     outcomes = run_jobs(jobs, threads)
     for (name, pts, t_mc), ok, out in zip(corrected, oks, outcomes):

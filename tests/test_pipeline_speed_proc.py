@@ -178,7 +178,7 @@ def test_steps_ahead_and_hazard_threads_give_the_serial_products(scan_run, tmp_p
     for mode in ("serial", "thread"):
         root = tmp_path / mode
         shutil.copytree(scan_run.root, root)
-        monkeypatch.setattr(P, "thread_workers", lambda n, _m=mode: 1 if _m == "serial" else min(n, 2))
+        monkeypatch.setattr(P, "thread_workers", lambda n, _m=mode: 1 if _m == "serial" else 2)
         job, rec, tp = _job(root)
         pool = []
         P._start_nav_ahead(job, rec, pool)
