@@ -206,6 +206,7 @@ def _signature_entries():
         _sig("pipeline.hazards", "_lts_step_rows",
              lambda: [(f(4, 6), f(4, 3), f(6, 3), 1, f(0, 6), b(4, 6), i(4), i(4), f(4), b(4, 6))]),
         _sig("pipeline.hazards", "_disc_plane", lambda: [(f(4, 3), f(6, 3), 1)]),
+        _sig("pipeline.hazards", "_disc_roughness", lambda: [(f(4, 6), b(4, 6), f(4, 3), f(6, 3), 1)]),
         # pipeline/attitude.py solve_frame: projection + candidate mask, nearest matching, the LM residuals
         # and their forward-difference Jacobian (D = lights - T (n, 3), c (n, 2), K (3, 3), dist (5,), q (4,))
         _sig("pipeline.attitude", "_project_candidates", lambda: [(f(5, 3), f(3, 3), f(3, 3), f(5), F(0.0), F(640.0), F(480.0))]),

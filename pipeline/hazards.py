@@ -357,6 +357,32 @@ def _disc_plane(coef: np.ndarray, A1: np.ndarray, mode: int) -> np.ndarray:
     return out
 
 
+@njit(cache=True, nogil=True)
+def _disc_roughness(Hz: np.ndarray, valid: np.ndarray, coef: np.ndarray, A1: np.ndarray, mode: int) -> np.ndarray:
+    """Per row n: max over the disc's valid bins of |Hz - plane| (0 where none; NaN where the plane is
+    NaN), the plane of coef[n] summed as np.einsum sums it (`mode` 1 or 2 of _plane_mode): the same
+    values as np.abs(np.where(valid, Hz - einsum(coef, A1), 0.0)).max(axis=-1)."""
+    N, m = Hz.shape
+    out = np.zeros(N)
+    for n in range(N):
+        c0, c1, c2 = coef[n, 0], coef[n, 1], coef[n, 2]
+        acc = 0.0
+        for k in range(m):
+            if valid[n, k]:
+                if mode == 1:
+                    p = (c0 * A1[k, 0] + c2 * A1[k, 2]) + c1 * A1[k, 1]
+                else:
+                    p = (c0 * A1[k, 0] + c1 * A1[k, 1]) + c2 * A1[k, 2]
+                e = abs(Hz[n, k] - p)
+                if np.isnan(e):
+                    acc = np.nan
+                    break
+                if e > acc:
+                    acc = e
+        out[n] = acc
+    return out
+
+
 _PLANE_MODE: list[int] = []
 
 
@@ -547,13 +573,18 @@ def slope_roughness(emap: ElevationMap, lander_diameter_m: float, cfg: HazardCon
     Hz = np.where(valid, H, 0.0)
     A1 = np.stack([np.ones_like(du), du, dv], axis=1)  # (m, 3)
     rows = (-1, Hz.shape[-1])
+    Hz_rows = np.ascontiguousarray(Hz.reshape(rows))  # a disc's bins contiguous (the kernels' rows)
+    valid_rows = np.ascontiguousarray(valid.reshape(rows))
     if cfg.robust == "lts":
-        coef = _lts_plane_fit(Hz.reshape(rows), valid.reshape(rows), A1, cfg.lts_coverage, cfg.lts_steps)
+        coef_rows = _lts_plane_fit(Hz_rows, valid_rows, A1, cfg.lts_coverage, cfg.lts_steps)
     else:
-        coef = _plane_fit(Hz.reshape(rows), valid.reshape(rows), A1)
-    coef = coef.reshape(*Hz.shape[:-1], 3)
-    plane = np.einsum("...i,ki->...k", coef, A1)  # the fitted plane at the disc's bin centres
-    if cfg.roughness_from == "max_sample" and emap.height_max_m is not None and emap.offset_max_m is not None:
+        coef_rows = _plane_fit(Hz_rows, valid_rows, A1)
+    coef = coef_rows.reshape(*Hz.shape[:-1], 3)
+    mode = _plane_mode()
+    if cfg.roughness_from != "max_sample" and mode:  # as the einsum branch below, in one pass (same bits)
+        rough = _disc_roughness(Hz_rows, valid_rows, coef_rows, A1, mode).reshape(Hz.shape[:-1])
+    elif cfg.roughness_from == "max_sample" and emap.height_max_m is not None and emap.offset_max_m is not None:
+        plane = np.einsum("...i,ki->...k", coef, A1)  # the fitted plane at the disc's bin centres
         # the highest and the lowest *sample* of each bin against the plane (evaluated where the sample
         # lies): the tallest protrusion (or deepest hole) the lander's footprint would meet, not its
         # bin-averaged value
@@ -566,7 +597,7 @@ def slope_roughness(emap: ElevationMap, lander_diameter_m: float, cfg: HazardCon
         bot = plane + b_ * disc_of(emap.offset_min_m[0]) + c_ * disc_of(emap.offset_min_m[1]) - disc_of(emap.height_min_m)
         rough = np.where(valid, np.maximum(top, bot), 0.0).max(axis=2)
     else:
-        res = np.where(valid, Hz - plane, 0.0)
+        res = np.where(valid, Hz - np.einsum("...i,ki->...k", coef, A1), 0.0)
         rough = np.abs(res).max(axis=2)
     slope = np.degrees(np.arctan(np.hypot(coef[..., 1], coef[..., 2])))
     known &= np.isfinite(slope)

@@ -222,3 +222,22 @@ def test_a_damaged_imu_read_ahead_fails_where_the_serial_read_fails(scan_run, tm
             p.shutdown()
         msgs[mode] = str(exc.value).replace(str(root), "RUN")
     assert msgs["serial"] == msgs["thread"] and "sensors/imu.parquet" in msgs["serial"]
+
+
+def test_disc_roughness_equals_the_array_expression():
+    """_disc_roughness = np.abs(np.where(valid, Hz - einsum plane, 0)).max(-1) to the bit: empty discs
+    (0), NaN planes (NaN), every row; only where _plane_mode found einsum's order (else it is unused)."""
+    mode = hz._plane_mode()
+    if not mode:
+        pytest.skip("numpy's einsum order here is neither compiled order: slope_roughness uses einsum")
+    A1 = _disc_A1()
+    rng = np.random.default_rng(9)
+    N, m = 2500, len(A1)
+    valid = rng.uniform(size=(N, m)) < 0.7
+    valid[:20] = False
+    Hz = np.where(valid, rng.normal(size=(N, m)) * 0.2, 0.0)
+    coef = rng.normal(size=(N, 3)) * [0.1, 0.2, 0.2]
+    coef[20:30] = np.nan
+    ref = np.abs(np.where(valid, Hz - np.einsum("...i,ki->...k", coef, A1), 0.0)).max(axis=-1)
+    got = hz._disc_roughness(Hz, valid, coef, A1, mode)
+    assert got.tobytes() == ref.tobytes() and np.isnan(got[20:30]).all() and (got[:20] == 0).all()
