@@ -17,8 +17,8 @@ site_<name>.json): "identical" means bit for bit.
 
 With --warm, process() on a copy of RUN once, then --repeat N (default 2) more times in the same
 process: each warm call's wall and CPU seconds with the load average, and each step's median time (the
-figures of docs/pipeline.md's third round; for main's code, run this file with its checkout first on
-PYTHONPATH).
+figures of docs/pipeline.md's third round; it times the checkout it sits in: to time another, copy
+this file into that checkout's benchmarks/).
 
     .venv/bin/python benchmarks/bench_pipeline.py RUN --warm [--repeat 2]
 
