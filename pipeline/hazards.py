@@ -388,9 +388,10 @@ _PLANE_MODE: list[int] = []
 
 def _plane_mode() -> int:
     """How this machine's numpy sums np.einsum("...i,ki->...k", coef, A1) (a 3-term dot product whose
-    order numpy's SIMD dispatch picks): 1 = (c0 a0 + c2 a2) + c1 a1 (AVX-512's lane reduction), 2 =
-    (c0 a0 + c1 a1) + c2 a2 (AVX2's), found once per process by comparing _disc_plane with einsum bit
-    for bit on random inputs; 0 where neither agrees: the LTS step then reads einsum's plane."""
+    order numpy's SIMD dispatch picks): 1 = (c0 a0 + c2 a2) + c1 a1 (the reduction of a 4-lane vector,
+    measured with numpy's AVX2 / X86_V3 loops), 2 = (c0 a0 + c1 a1) + c2 a2 (left to right), found
+    once per process by comparing _disc_plane with einsum bit for bit on random inputs; 0 where
+    neither agrees: the LTS step and the roughness then use einsum's own plane."""
     if not _PLANE_MODE:
         rng = np.random.default_rng(12345)
         A1 = np.column_stack([np.ones(4096), rng.normal(size=4096) * 3, rng.normal(size=4096) * 3])
