@@ -281,6 +281,12 @@ def main_threads(root: str, repeat: int) -> None:
     from hdtsim.pipeline.config import PipelineConfig
 
     auto = proc.thread_workers
+    chosen: list[int] = []
+
+    def counted(n):  # the default, recording the thread count it gave (per process() call)
+        chosen.append(auto(n))
+        return chosen[-1]
+
     with tempfile.TemporaryDirectory() as tmp:
         run = RunDir(shutil.copytree(root, Path(tmp) / "run"))
         cfg = PipelineConfig.model_validate(run.read_manifest().get("config", {}).get("pipeline") or {})
@@ -288,13 +294,14 @@ def main_threads(root: str, repeat: int) -> None:
         out: dict[str, list[tuple[float, float, float]]] = {"serial": [], "threads": []}
         for _ in range(repeat):
             for mode in out:
-                proc.thread_workers = (lambda n: 1) if mode == "serial" else auto
+                proc.thread_workers = (lambda n: 1) if mode == "serial" else counted
                 load = os.getloadavg()[0]
                 w0, c0 = time.perf_counter(), time.process_time()
                 proc.process(run, cfg)
                 out[mode].append((time.perf_counter() - w0, time.process_time() - c0, load))
         proc.thread_workers = auto
-    print(f"process() on {root}; {os.cpu_count()} cores; {repeat} alternating pairs")
+    print(f"process() on {root}; {os.cpu_count()} cores; {repeat} alternating pairs; threads chosen by the "
+          f"default: {chosen}")
     for mode, rows in out.items():
         w, c, ld = (np.array(v) for v in zip(*rows))
         print(f"  {mode:8s} wall {np.median(w):6.2f} s (min {w.min():.2f})  CPU {np.median(c):6.2f} s (min {c.min():.2f})"
