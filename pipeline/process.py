@@ -18,6 +18,11 @@ writes each product to RUN/products/ as soon as it exists, times every step and 
 skipped. Every trajectory product describes the optical bench frame B: (R_mrf_bench, t_mrf_bench),
 so it compares directly with truth/trajectory.parquet.
 
+Where CPUs are idle (pipeline/parallel.py), the IMU-side steps (flight, lidar_aided, lidar_trn and
+their reads) run on a thread beside the digicam attitude, and the hazard maps of the trajectories on
+threads; each step's result or error is taken where the serial order takes it, so the products, the
+order they are written in and process.json are the same (docs/pipeline.md, "Speed (issue 16)").
+
 A missing input skips what depends on it (recorded, with the reason, in the returned result and in
 products/process.json); nothing is invented. An input that is there but cannot be read (truncated,
 corrupt, of the wrong form) stops the chain with an InputError naming the file and the stage that
@@ -26,6 +31,7 @@ writes it: a damaged recording is not silently treated as an absent one.
 from __future__ import annotations
 
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -39,6 +45,8 @@ from hdtsim.pipeline import io as pio
 from hdtsim.pipeline.calibration import Calibration
 from hdtsim.pipeline.chain import DigicamAttitude, Recordings, TruthPosition
 from hdtsim.pipeline.config import PipelineConfig
+from hdtsim.pipeline.parallel import Outcome, run_jobs, thread_workers, timed
+from hdtsim.pipeline.plugins import is_builtin
 
 
 # what process() reads (relative to the run): the inputs a manifest records for the stage
@@ -93,6 +101,9 @@ class _Job:
     res: ProcessResult
     say: Callable[[str], None]
     lidar: dict[str, Any] | None = None  # sensors/lidar.parquet once read (LIDAR navigation, motion correction)
+    ahead: Future | None = None  # the IMU-side filters computing on a thread meanwhile (_start_nav_ahead)
+    pre: dict[str, Outcome] = field(default_factory=dict)  # what they computed, by step (_ahead)
+    threads: int | None = None  # thread_workers' answer, measured once per call (_thread_count)
 
     def timer(self, name: str) -> _Timer:
         return _Timer(self.res.timings_s, name)
@@ -113,6 +124,31 @@ class _Job:
             return reader()
         except _READ_ERRORS as exc:
             raise _damaged(self.run, rel, exc) from None
+
+
+def _thread_count(job: _Job, n_jobs: int) -> int:
+    """Threads for `n_jobs` independent steps: pipeline.parallel.thread_workers, asked once per
+    process() call (its idle-CPU measurement sleeps 50 ms) for the most any step here uses (4)."""
+    if job.threads is None:
+        job.threads = thread_workers(4)
+    n = min(job.threads, n_jobs)
+    return n if n >= 2 else 1
+
+
+def _ahead(job: _Job, key: str, fn: Callable[[], Any], timer: str | None = None) -> Any:
+    """fn(), or the value the thread of _start_nav_ahead computed for step `key` (its exception raised
+    here, where fn would have raised it); `timer`: the timing the step's own seconds go to."""
+    if job.ahead is not None:  # the first step that needs the filters waits for them
+        job.pre, job.ahead = job.ahead.result().get(), None
+    out = job.pre.pop(key, None)
+    if out is None:
+        if timer is None:
+            return fn()
+        with job.timer(timer):
+            return fn()
+    if timer is not None:
+        job.res.timings_s[timer] = job.res.timings_s.get(timer, 0.0) + out.seconds
+    return out.get()
 
 
 def _damaged(run: RunDir, rel: str, exc: BaseException) -> InputError:
@@ -149,9 +185,15 @@ def process(run: RunDir | str, cfg: PipelineConfig = PipelineConfig(), progress=
     with job.timer("read_inputs"):
         rec = _read_recordings(job)
     tp = _truth_position(job, rec)
-    digi = _truth_attitude(job, rec, tp)
-    job.say("trajectories")
-    _trajectories(job, rec, tp, digi)
+    pool: list[ThreadPoolExecutor] = []
+    try:
+        digi = _truth_attitude(job, rec, tp, pool)
+        job.say("trajectories")
+        _trajectories(job, rec, tp, digi)
+    finally:
+        for p in pool:  # on an error before the filters were needed: let them finish, discard them
+            p.shutdown(wait=True)
+        job.ahead = None
     _points_maps_sites(job, rec)
     res = job.res
     res.timings_s["total"] = float(sum(v for k, v in res.timings_s.items() if k != "total"))
@@ -213,8 +255,10 @@ def _skip_truth_attitude(job: _Job, truth_attitude: str, cause: str, calibration
     job.res.skipped["truth_truth"] = "no digicam attitude: " + cause
 
 
-def _truth_attitude(job: _Job, rec: Recordings, tp: TruthPosition | None) -> DigicamAttitude | None:
-    """Calibration and the digicam attitude, or None with the reasons recorded."""
+def _truth_attitude(job: _Job, rec: Recordings, tp: TruthPosition | None,
+                    pool: list[ThreadPoolExecutor]) -> DigicamAttitude | None:
+    """Calibration and the digicam attitude, or None with the reasons recorded (the IMU-side filters
+    computing meanwhile on a thread of `pool` where a CPU is idle, _start_nav_ahead)."""
     if "truth_truth" not in job.cfg.trajectories:
         job.res.skipped["truth_truth"] = "not in pipeline.trajectories"
         return None
@@ -233,6 +277,7 @@ def _truth_attitude(job: _Job, rec: Recordings, tp: TruthPosition | None) -> Dig
     T_bench_cam = _calibration(job, rec)
     if job.res.calibration is None:
         return None
+    _start_nav_ahead(job, rec, pool)
     return _digicam(job, rec, tp, T_bench_cam)
 
 
@@ -323,7 +368,7 @@ def _trajectories(job: _Job, rec: Recordings, tp: TruthPosition | None, digi: Di
                 res.skipped["truth_truth"] = str(exc)
     # sensors/imu.parquet is read once, for the IMU-alone and the LIDAR-aided filters
     wanted = [n for n in ("flight", "flight_truth", *_LIDAR_NAV) if n in cfg.trajectories]
-    imu = job.read(_IMU, lambda: pio.read_imu(job.run)) if wanted else None
+    imu = _ahead(job, "imu", lambda: job.read(_IMU, lambda: pio.read_imu(job.run))) if wanted else None
     if "flight" in cfg.trajectories or "flight_truth" in cfg.trajectories:
         _flight(job, rec, tp, imu)
     for name in _LIDAR_NAV:
@@ -346,9 +391,9 @@ def _flight(job: _Job, rec: Recordings, tp: TruthPosition | None, imu) -> None:
                 res.skipped[name] = job.missing(_IMU)
         return
     job.say("flight (IMU navigation)")
-    with job.timer("flight"):
-        t_imu, dth, dv = imu
-        nav, nav_traj = chain.flight(t_imu, dth, dv, rec.sled_survey, rec.alignment, cfg)
+    t_imu, dth, dv = imu
+    nav, nav_traj = _ahead(job, "flight", lambda: chain.flight(t_imu, dth, dv, rec.sled_survey, rec.alignment, cfg),
+                           "flight")
     res.summary["navigation"] = chain.navigation_summary(nav, len(t_imu))
     if "flight" in cfg.trajectories:
         res.trajectories["flight"] = nav_traj
@@ -370,13 +415,60 @@ def _read_lidar(job: _Job) -> dict[str, Any] | None:
     return job.lidar
 
 
+def _start_nav_ahead(job: _Job, rec: Recordings, pool: list[ThreadPoolExecutor]) -> None:
+    """Where a CPU is idle (pipeline/parallel.py) and the navigation is the built-in one: compute the
+    IMU-side steps of _trajectories (read sensors/imu.parquet, flight, read sensors/lidar.parquet,
+    lidar_aided, lidar_trn: none of them needs the digicam) on a thread while this one solves the
+    digicam attitude. Each step's value or exception is kept (parallel.Outcome) and handed over where
+    _trajectories takes it (_ahead), in the same order, with the same skips, errors and products; the
+    steps are pure (reads and arrays), so their results are the ones computed here."""
+    cfg = job.cfg
+    wanted = [n for n in ("flight", "flight_truth", *_LIDAR_NAV) if n in cfg.trajectories]
+    if (not wanted or _lacking(job, rec, _ALIGN, _SLED) is not None or not is_builtin("navigation", cfg.navigation.impl)
+            or _thread_count(job, 2) < 2):
+        return
+    pool.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="hdtsim-nav"))
+    job.ahead = pool[0].submit(timed, lambda: _nav_steps(job, rec, wanted))
+
+
+def _nav_steps(job: _Job, rec: Recordings, wanted: list[str]) -> dict[str, Outcome]:
+    """The IMU-side steps of _trajectories in its order, each an Outcome; stops at the first that
+    _trajectories could not get past (an unreadable input, an error that is not a skip)."""
+    cfg, run = job.cfg, job.run
+    out: dict[str, Outcome] = {}
+    imu = out["imu"] = timed(lambda: job.read(_IMU, lambda: pio.read_imu(run)))
+    if imu.error is not None or imu.value is None:
+        return out
+    if "flight" in cfg.trajectories or "flight_truth" in cfg.trajectories:
+        t_imu, dth, dv = imu.value
+        fl = out["flight"] = timed(lambda: chain.flight(t_imu, dth, dv, rec.sled_survey, rec.alignment, cfg))
+        if fl.error is not None:
+            return out
+    names = [n for n in _LIDAR_NAV if n in wanted]
+    if not names:
+        return out
+    lid = out["read_lidar"] = timed(lambda: job.read("sensors/lidar.parquet", lambda: pio.read_lidar(run))
+                                    if pio.lidar_available(run) else None)
+    if lid.error is not None or lid.value is None:
+        return out
+    for name in names:
+        if name == "lidar_trn" and _lacking(job, rec, _SURVEY) is not None:
+            continue
+        nav = out[name] = timed(lambda name=name: chain.lidar_navigation(
+            name, *imu.value, lid.value, rec.survey, rec.sled_survey, rec.alignment, cfg))
+        if nav.error is not None and not isinstance(nav.error, ValueError):
+            return out
+    return out
+
+
 def _lidar_nav(job: _Job, rec: Recordings, name: str, imu) -> None:
     """lidar_aided / lidar_trn: the IMU filter updated by the LIDAR frames; writes registration_<name>.parquet
     (`imu`: sensors/imu.parquet as read, None: absent)."""
     cfg, res = job.cfg, job.res
     why = job.missing(_IMU) if imu is None else None
-    with job.timer("read_lidar"):
-        lidar = _read_lidar(job) if why is None else None
+    lidar = _ahead(job, "read_lidar", lambda: _read_lidar(job), "read_lidar") if why is None else None
+    if job.lidar is None:
+        job.lidar = lidar
     if why is None and lidar is None:
         why = "no sensors/lidar.parquet (the scan stage has not run)"
     if why is None and name == "lidar_trn":
@@ -385,12 +477,12 @@ def _lidar_nav(job: _Job, rec: Recordings, name: str, imu) -> None:
         res.skipped[name] = why
         return
     job.say(f"{name} (IMU + LIDAR navigation)")
-    with job.timer(name):
-        try:
-            out, traj = chain.lidar_navigation(name, *imu, lidar, rec.survey, rec.sled_survey, rec.alignment, cfg)
-        except ValueError as exc:
-            res.skipped[name] = str(exc)
-            return
+    try:
+        out, traj = _ahead(job, name, lambda: chain.lidar_navigation(name, *imu, lidar, rec.survey, rec.sled_survey,
+                                                                     rec.alignment, cfg), name)
+    except ValueError as exc:
+        res.skipped[name] = str(exc)
+        return
     res.trajectories[name] = traj
     res.summary[name] = out.summary()
     job.wrote(pio.write_registration(job.run, name, out.table()))
@@ -420,6 +512,10 @@ def _points_maps_sites(job: _Job, rec: Recordings) -> None:
             res.skipped[f"points_{name}"] = f"no map frame: {exc} (sensors/survey.csv, pipeline.hazards.plane_kinds)"
         return
     res.summary["map"] = chain.map_summary(frame, extent, len(lidar["t_s"]))
+    # the corrected returns of every trajectory, then their hazard maps and sites (independent of one
+    # another: on threads where CPUs are idle, pipeline/parallel.py), then the products in the order the
+    # one-by-one loop wrote them (the same files, products list, skipped and summary entries)
+    corrected: list[tuple[str, np.ndarray, float]] = []
     for name in cfg.motion_correct:
         if name == "exact":
             res.skipped["points_exact"] = "the exact trajectory is the simulator's truth: the pipeline does not read truth/"
@@ -429,13 +525,21 @@ def _points_maps_sites(job: _Job, rec: Recordings) -> None:
             res.skipped[f"points_{name}"] = f"no {name} trajectory ({res.skipped.get(name, 'not computed')})"
             continue
         job.say(f"motion correction + hazards ({name})")
-        with job.timer(f"motion_correction.{name}"):
-            pts = chain.correct_points(lidar["t_s"], lidar["points_l_m"], traj, rec.alignment.poses["lidar"], cfg)
+        t0 = time.perf_counter()
+        pts = chain.correct_points(lidar["t_s"], lidar["points_l_m"], traj, rec.alignment.poses["lidar"], cfg)
+        corrected.append((name, pts, time.perf_counter() - t0))
+    oks = [np.all(np.isfinite(pts), axis=1) for _, pts, _ in corrected]
+    jobs = [lambda pts=pts, ok=ok: chain.hazards_and_site(pts[ok], frame, extent, cfg)
+            for (_, pts, _), ok in zip(corrected, oks)]
+    threads = (_thread_count(job, len(jobs)) if is_builtin("hazards", cfg.hazards.impl)
+               and is_builtin("site", cfg.site.impl) else 1)  # a user's plug-in runs here, one at a time
+    outcomes = run_jobs(jobs, threads)
+    for (name, pts, t_mc), ok, out in zip(corrected, oks, outcomes):
+        res.timings_s[f"motion_correction.{name}"] = res.timings_s.get(f"motion_correction.{name}", 0.0) + t_mc
         with job.timer(f"write_points.{name}"):
             job.wrote(pio.write_points(job.run, name, lidar["pulse"], lidar["t_s"], lidar["frame"], pts))
-        ok = np.all(np.isfinite(pts), axis=1)
-        with job.timer(f"hazards.{name}"):
-            maps, site = chain.hazards_and_site(pts[ok], frame, extent, cfg)
+        res.timings_s[f"hazards.{name}"] = res.timings_s.get(f"hazards.{name}", 0.0) + out.seconds
+        maps, site = out.get()
         job.wrote(pio.write_maps(job.run, name, maps))
         job.wrote(pio.write_site(job.run, name, site))
         res.summary[f"hazards.{name}"] = chain.hazard_summary(int(ok.sum()), maps, site)
