@@ -3,6 +3,8 @@ the executor and of Dask, and the memory of a worker over many cases.
 
     .venv/bin/python benchmarks/bench_campaign.py [--cases 8] [--trivial 40]     # build + trivial
     .venv/bin/python benchmarks/bench_campaign.py --workload hdt1b --cases 6     # real cases, 1 and 2 workers
+    .venv/bin/python benchmarks/bench_campaign.py --workload hdt1b --cases 4 --threads-per-worker 1
+    .venv/bin/python benchmarks/bench_campaign.py --workload hdt1b --cases 2 --stage-cores  # cores by stage
     .venv/bin/python benchmarks/bench_campaign.py --workload rss --cases 50 [--stages target,simulate,scan]
 
 Workloads:
@@ -97,16 +99,79 @@ def _timed(file: Path, out: Path, **kw) -> dict:
             **_worker_figures(out)}
 
 
-def _hdt1b(tmp: Path, n: int, dask: bool, unlimited: bool) -> dict:
-    """N Monte Carlo hdt1b cases at 1 and 2 local workers (and 2 Dask workers), target prebuilt."""
+def _stages_in_worker(task: dict) -> list[dict]:
+    """In a campaign worker (spawned, initialised as the local pool does): one untimed hdt1b case (imports,
+    caches), then `task["repeat"]` timed ones, each stage's wall and CPU seconds (all threads of this
+    process; the worker forks nothing: validation.html.figure_workers draws here in a pool worker), from
+    run_scenario's stage messages."""
+    from hdtsim.campaign import executor as ex
+    from hdtsim.campaign.runner import run_scenario
+    from hdtsim.campaign.scenario import Scenario
+
+    if task["threads"]:
+        ex.limit_threads(task["threads"])  # Dr.Jit's too (run_case does this before a rendering case)
+    sc = Scenario.model_validate(task["config"])
+    out = []
+    for k in range(task["repeat"] + 1):
+        marks: list[tuple[str, float, float]] = []
+
+        def say(msg: str) -> None:
+            if msg.startswith("[") and msg.endswith("..."):
+                marks.append((msg[1:msg.index("]")], time.perf_counter(), time.process_time()))
+
+        run_scenario(sc, Path(task["root"]) / f"case{k}", overwrite=True, progress=say)
+        marks.append(("end", time.perf_counter(), time.process_time()))
+        if k:
+            out.append({a[0]: {"wall_s": b[1] - a[1], "cpu_s": b[2] - a[2]} for a, b in zip(marks, marks[1:])})
+    return out
+
+
+def _stage_cores(tmp: Path, threads: int | None, repeat: int) -> dict:
+    """Per stage of a warm hdt1b case in one campaign worker with `threads` compute threads (None: not
+    limited): median wall, CPU and cores (CPU / wall)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from hdtsim.campaign.executor import init_local_worker, prewarm_target
+    from hdtsim.campaign.scenario import Scenario
+
+    sc = Scenario.model_validate(_load_scenario("hdt1b"))
+    prewarm_target(sc.to_dict()["target"])
+    load0 = os.getloadavg()[0]
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=init_local_worker,
+                             initargs=(os.getpid(), threads)) as pool:
+        runs = pool.submit(_stages_in_worker, {"config": sc.to_dict(), "root": str(tmp / f"stages_t{threads}"),
+                                               "threads": threads, "repeat": repeat}).result()
+    res: dict = {}
+    for st in runs[0]:
+        w, c = _median([r[st]["wall_s"] for r in runs]), _median([r[st]["cpu_s"] for r in runs])
+        res[st] = {"wall_s": round(w, 3), "cpu_s": round(c, 3), "cores": round(c / w, 2) if w > 0 else None}
+    w = _median([sum(v["wall_s"] for v in r.values()) for r in runs])
+    c = _median([sum(v["cpu_s"] for v in r.values()) for r in runs])
+    res["case"] = {"wall_s": round(w, 3), "cpu_s": round(c, 3), "cores": round(c / w, 2)}
+    return {"threads": threads, "repeat": repeat, "load_before": load0, "load_after": os.getloadavg()[0],
+            "stages": res}
+
+
+def _load_scenario(name: str) -> dict:
+    from hdtsim.campaign.scenario import load_scenario
+
+    return load_scenario(name).to_dict()
+
+
+def _hdt1b(tmp: Path, n: int, dask: bool, unlimited: bool, threads="auto") -> dict:
+    """N Monte Carlo hdt1b cases at 1 and 2 local workers (and 2 Dask workers), target prebuilt.
+    `threads`: each worker's compute threads at both worker counts ('auto': the executor's default, no
+    limit for one worker and the cores shared out for two; an int: that many for both, the scaling of
+    the worker count alone)."""
     from hdtsim.campaign.executor import prewarm_target
     from hdtsim.campaign.sweep import load_and_expand
 
     file = _campaign(tmp, "hdt1b", [], reps=n, base="hdt1b", stages=None, keep="metrics")
     prewarm_target(load_and_expand(file).cases[0].config["target"])
-    res: dict = {}
+    res: dict = {"threads_per_worker": threads}
     for w in (1, 2):
-        res[f"hdt1b_local_w{w}"] = _timed(file, tmp / f"hdt1b_w{w}", workers=w)
+        res[f"hdt1b_local_w{w}"] = _timed(file, tmp / f"hdt1b_w{w}", workers=w, threads=threads)
     if unlimited:  # 2 workers, each with numba's and Dr.Jit's default thread pools (one thread per core)
         res["hdt1b_local_w2_threads_unlimited"] = _timed(file, tmp / "hdt1b_w2_unlim", workers=2, threads=None)
     if dask:
@@ -149,12 +214,23 @@ def main() -> None:
     ap.add_argument("--unlimited", action="store_true",
                     help="hdt1b: also 2 local workers without the per-worker thread limit")
     ap.add_argument("--stages", default=None, help="rss: comma-separated stages (default: every stage)")
+    ap.add_argument("--threads-per-worker", type=int, default=None,
+                    help="hdt1b: each worker's numba/Dr.Jit threads at 1 AND 2 workers (default: the executor's "
+                         "'auto': no limit for one worker, the cores shared out for two)")
+    ap.add_argument("--stage-cores", action="store_true",
+                    help="hdt1b: instead, each stage's wall/CPU/cores in one campaign worker, threads not "
+                         "limited and limited to 1 (--cases warm cases each)")
     args = ap.parse_args()
     res: dict = {"cpu_count": os.cpu_count(), "workload": args.workload}
     with tempfile.TemporaryDirectory(dir=os.environ.get("BENCH_TMP")) as td:
         tmp = Path(td)
+        if args.workload == "hdt1b" and args.stage_cores:
+            res["stage_cores"] = [_stage_cores(tmp, t, args.cases) for t in (None, 1)]
+            print(json.dumps(res, indent=2))
+            return
         if args.workload == "hdt1b":
-            res.update(_hdt1b(tmp, args.cases, args.dask, args.unlimited))
+            threads = "auto" if args.threads_per_worker is None else (args.threads_per_worker or None)
+            res.update(_hdt1b(tmp, args.cases, args.dask, args.unlimited, threads))
             print(json.dumps(res, indent=2))
             return
         if args.workload == "rss":

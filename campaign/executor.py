@@ -174,10 +174,20 @@ def worker_threads(workers: int, cpus: int | None = None) -> int | None:
     shared out (at least 1), or None (no limit) for a single worker. A case's numba kernels and Dr.Jit
     casts each start a thread per core; with every worker doing so, W workers on C cores run W*C
     threads that preempt one another (docs/campaigns.md, "Running": threads per worker)."""
-    cpus = (os.cpu_count() or 1) if cpus is None else cpus
+    cpus = usable_cpus() if cpus is None else cpus
     return None if workers <= 1 else max(1, cpus // workers)
 
 
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask: a container's or `taskset`'s share, not the
+    host's core count), else os.cpu_count()."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+WORKER_THREADS_ENV = "HDTSIM_WORKER_THREADS"  # read by validation.html (it may not import campaign)
 _DRJIT_THREADS: int | None = None  # a Dr.Jit thread limit still to apply in this worker (limit_threads)
 _RENDERING_STAGES = {"scan", "digicam"}
 
@@ -191,6 +201,9 @@ def limit_threads(threads: int | None, drjit: bool = True) -> dict[str, int]:
     if not threads:
         return {}
     global _DRJIT_THREADS
+    # the worker's share of the cores, for the parts of a case that start processes or threads of their
+    # own (validation.html.figure_workers: the report's forked figures)
+    os.environ[WORKER_THREADS_ENV] = str(int(threads))
     if "numba" in sys.modules:  # its pool size is fixed now: a changed NUMBA_NUM_THREADS would make
         import numba            # every later compile in this process fail, so only the regions are capped
 

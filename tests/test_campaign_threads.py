@@ -16,6 +16,18 @@ def test_worker_threads_share_the_cores_out():
     assert worker_threads(3, cpus=16) == 5
 
 
+def test_worker_threads_share_this_process_cpus_not_the_host(monkeypatch):
+    """The cores shared out are the process's affinity mask (taskset, a container's cpuset), not the
+    host's count: 2 workers restricted to 2 of 16 cores get 1 thread each, not 8."""
+    import os
+
+    from hdtsim.campaign.executor import usable_cpus, worker_threads
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 16)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {4, 5}, raising=False)
+    assert usable_cpus() == 2 and worker_threads(2) == 1 and worker_threads(1) is None
+
+
 def test_limit_threads_none_changes_nothing(monkeypatch):
     from hdtsim.campaign.executor import limit_threads
 

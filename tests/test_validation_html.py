@@ -193,18 +193,71 @@ def test_figures_are_forked_only_where_cpus_are_idle(monkeypatch):
 
     import hdtsim.validation.html as H
 
+    monkeypatch.delenv(H.WORKER_THREADS_ENV, raising=False)
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1, 2, 3}, raising=False)
-    monkeypatch.setattr(H, "_idle_cpus", lambda: 4.0)  # an idle 4-CPU machine
+    monkeypatch.setattr(H, "_idle_cpus", lambda cpu_ids=None: 4.0)  # an idle 4-CPU machine
     assert H.figure_workers(13) == 4 and H.figure_workers(3) == 3 and H.figure_workers(1) == 1
-    monkeypatch.setattr(H, "_idle_cpus", lambda: 2.7)  # others keep one CPU and a bit busy
+    monkeypatch.setattr(H, "_idle_cpus", lambda cpu_ids=None: 2.7)  # others keep one CPU and a bit busy
     assert H.figure_workers(13) == 3
-    monkeypatch.setattr(H, "_idle_cpus", lambda: 1.2)  # one CPU idle: forking would only compete
+    monkeypatch.setattr(H, "_idle_cpus", lambda cpu_ids=None: 1.2)  # one CPU idle: forking would only compete
     assert H.figure_workers(13) == 1
-    monkeypatch.setattr(H, "_idle_cpus", lambda: None)  # not measurable here: one per CPU
+    monkeypatch.setattr(H, "_idle_cpus", lambda cpu_ids=None: None)  # not measurable here: one per CPU
     assert H.figure_workers(13) == 4
     monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
-    monkeypatch.setattr(H, "_idle_cpus", lambda: 8.0)
+    monkeypatch.setattr(H, "_idle_cpus", lambda cpu_ids=None: 8.0)
     assert H.figure_workers(13) == 1
+
+
+def test_figure_workers_respect_the_worker_thread_cap(monkeypatch):
+    """A campaign worker's thread share (HDTSIM_WORKER_THREADS, set by campaign.executor.limit_threads)
+    bounds the forked figure workers, whatever the host's idle CPUs: 2 workers x 2 forks on 2 cores was
+    the oversubscription issue 16 names."""
+    import os
+    import sys
+
+    import hdtsim.validation.html as H
+    from hdtsim.campaign.executor import WORKER_THREADS_ENV, limit_threads
+
+    assert WORKER_THREADS_ENV == H.WORKER_THREADS_ENV
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: set(range(8)), raising=False)
+    monkeypatch.setattr(H, "_idle_cpus", lambda cpu_ids=None: 8.0)  # an idle 8-CPU host
+    monkeypatch.setenv(H.WORKER_THREADS_ENV, "1")
+    assert H.cpu_share() == (list(range(8)), 1) and H.figure_workers(13) == 1
+    monkeypatch.setenv(H.WORKER_THREADS_ENV, "3")
+    assert H.figure_workers(13) == 3
+    monkeypatch.setenv(H.WORKER_THREADS_ENV, "junk")  # not a count: the affinity mask alone
+    assert H.figure_workers(13) == 8
+    monkeypatch.delenv(H.WORKER_THREADS_ENV)
+    monkeypatch.setattr("hdtsim.campaign.executor._DRJIT_THREADS", None)
+    monkeypatch.setenv("NUMBA_NUM_THREADS", os.environ.get("NUMBA_NUM_THREADS", "2"))  # restored after
+    if "numba" in sys.modules:  # this test process keeps its own numba threads
+        monkeypatch.setattr(sys.modules["numba"], "set_num_threads", lambda n: None)
+    limit_threads(2, drjit=False)  # what a campaign worker's initializer does
+    assert os.environ[H.WORKER_THREADS_ENV] == "2" and H.figure_workers(13) == 2
+
+
+def test_idle_cpus_are_counted_over_this_process_cpus(monkeypatch):
+    """_idle_cpus counts the CPUs of the affinity mask only: a busy pair of CPUs on an otherwise idle host
+    is busy (the host-wide count said 14 idle)."""
+    from collections import namedtuple
+
+    import psutil
+
+    import hdtsim.validation.html as H
+
+    T = namedtuple("T", "user system idle")
+    calls = []
+
+    def per_cpu(percpu=False):
+        assert percpu
+        calls.append(1)
+        k = len(calls)  # CPUs 0 and 1 busy (user time grows), 2..15 idle
+        return [T(100.0 * k, 0.0, 0.0) if i < 2 else T(0.0, 0.0, 100.0 * k) for i in range(16)]
+
+    monkeypatch.setattr(psutil, "cpu_times", per_cpu)
+    assert H._idle_cpus(0.0, cpu_ids=[0, 1]) == 0.0
+    assert H._idle_cpus(0.0, cpu_ids=[2, 3, 4]) == 3.0
+    assert H._idle_cpus(0.0, cpu_ids=range(16)) == 14.0
 
 
 def test_idle_cpus_is_measured():

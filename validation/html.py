@@ -115,41 +115,59 @@ def _render_forked(i: int) -> bytes:
     return _FORKED_JOBS[i].png()
 
 
-def _idle_cpus(interval_s: float = 0.05) -> float | None:
-    """CPUs left idle by every process over the next `interval_s` (this one sleeps meanwhile, so its
-    own earlier work does not count, unlike the load average); None where it cannot be measured."""
+WORKER_THREADS_ENV = "HDTSIM_WORKER_THREADS"  # a campaign worker's share of the cores (campaign.executor.limit_threads)
+
+
+def cpu_share() -> tuple[list[int], int]:
+    """The CPUs this process may use (its affinity mask, else all of os.cpu_count()), and how many of them
+    are its share: at most the worker thread cap HDTSIM_WORKER_THREADS when one is set (a campaign worker
+    sharing the machine's cores with its siblings). Returns (cpu ids, share)."""
+    try:
+        ids = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        ids = list(range(os.cpu_count() or 1))
+    share = len(ids)
+    cap = os.environ.get(WORKER_THREADS_ENV, "").strip()
+    if cap.isdigit() and int(cap) > 0:
+        share = min(share, int(cap))
+    return ids, share
+
+
+def _idle_cpus(interval_s: float = 0.05, cpu_ids: Sequence[int] | None = None) -> float | None:
+    """CPUs left idle by every process over the next `interval_s`, counted over `cpu_ids` (the CPUs this
+    process may run on; default: its affinity mask), not the whole host (this process sleeps meanwhile,
+    so its own earlier work does not count, unlike the load average); None where it cannot be measured."""
     try:
         import time
 
         import psutil
 
-        def idle_total():
-            t = psutil.cpu_times()
-            idle = t.idle + getattr(t, "iowait", 0.0)
-            return idle, sum(t)
+        ids = cpu_share()[0] if cpu_ids is None else list(cpu_ids)
 
-        i0, t0 = idle_total()
+        def idle_total():
+            per = psutil.cpu_times(percpu=True)
+            sel = [per[i] for i in ids if i < len(per)] or per
+            return sum(t.idle + getattr(t, "iowait", 0.0) for t in sel), sum(sum(t) for t in sel), len(sel)
+
+        i0, t0, n = idle_total()
         time.sleep(interval_s)
-        i1, t1 = idle_total()
-        n = psutil.cpu_count() or 1
+        i1, t1, _ = idle_total()
         return n * (i1 - i0) / (t1 - t0) if t1 > t0 else None
     except Exception:  # no psutil or no CPU accounting here: do not guess
         return None
 
 
 def figure_workers(n_jobs: int) -> int:
-    """How many processes draw `n_jobs` figures: one per idle CPU available to this process, at most
-    one per job; 1 (draw here) in a worker process of a pool or campaign, where fork is unavailable,
-    or where fewer than two CPUs are idle (`_idle_cpus`, rounded): forked workers then only add their
-    own cost (measured, docs/metrics.md "Speed (issue 16)")."""
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cpus = os.cpu_count() or 1
+    """How many processes draw `n_jobs` figures: one per idle CPU of this process's share
+    (`cpu_share`: its affinity mask, capped by a campaign worker's thread share), at most one per job;
+    1 (draw here) in a worker process of a pool or campaign, where fork is unavailable, where the share
+    is one CPU, or where fewer than two of its CPUs are idle (`_idle_cpus`, rounded): forked workers
+    then only add their own cost (measured, docs/metrics.md "Speed (issue 16)")."""
+    ids, cpus = cpu_share()
     if (n_jobs < 2 or cpus < 2 or "fork" not in multiprocessing.get_all_start_methods()
             or multiprocessing.parent_process() is not None or multiprocessing.current_process().daemon):
         return 1
-    idle = _idle_cpus()
+    idle = _idle_cpus(cpu_ids=ids)
     workers = min(cpus, n_jobs) if idle is None else min(cpus, n_jobs, int(idle + 0.5))
     return workers if workers >= 2 else 1
 
