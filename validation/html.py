@@ -26,6 +26,8 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
+import numpy as np
+
 _STYLE = """
 body{font-family:-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:2em auto;max-width:1100px;color:#222;
 line-height:1.45;padding:0 1em}
@@ -81,14 +83,31 @@ _CHECK_SCRIPT = """
 """
 
 
+PNG_COMPRESS_LEVEL = 3  # zlib level of the report's PNGs (issue 16, docs/metrics.md "Speed")
+
+
 def figure_png(fig, dpi: int = 110) -> bytes:
     """The figure as PNG bytes, then closed. A figure laid out by validation.figures.fixed_layout is
-    saved as laid out; any other is cropped to its drawn extent (bbox_inches="tight", one more draw)."""
-    buf = io.BytesIO()
-    tight = None if getattr(fig, "hdt_fixed_layout", False) else "tight"
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches=tight, metadata={"Software": None})
+    saved as laid out, as an RGB PNG (the canvas is opaque: the same pixels as matplotlib's RGBA PNG,
+    whose alpha is 255 everywhere) at zlib level PNG_COMPRESS_LEVEL: 0.36 s instead of 0.54 s of CPU for
+    a report's 13 figures and about the same bytes (matplotlib's RGBA at level 6); a figure with any
+    transparent pixel keeps its alpha. Any other figure is cropped to its drawn extent
+    (bbox_inches="tight", one more draw) and saved by matplotlib."""
     import matplotlib.pyplot as plt
 
+    buf = io.BytesIO()
+    if getattr(fig, "hdt_fixed_layout", False):
+        raw = io.BytesIO()
+        fig.savefig(raw, format="rgba", dpi=dpi)  # the same draw as savefig(png), its pixels unencoded
+        w = int(fig.get_figwidth() * dpi)
+        rgba = np.frombuffer(raw.getvalue(), np.uint8).reshape(-1, w, 4)
+        from PIL import Image
+
+        img = Image.fromarray(np.ascontiguousarray(rgba[..., :3])) if (rgba[..., 3] == 255).all() \
+            else Image.fromarray(rgba, "RGBA")
+        img.save(buf, format="png", dpi=(dpi, dpi), compress_level=PNG_COMPRESS_LEVEL)
+    else:
+        fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight", metadata={"Software": None})
     plt.close(fig)
     return buf.getvalue()
 
@@ -193,6 +212,76 @@ def render_pngs(jobs: Sequence[FigureJob], workers: int | None = None) -> list[b
     return [job.png() for job in jobs]
 
 
+def _render_job(job: FigureJob) -> bytes:
+    return job.png()
+
+
+def _same(a: Any, b: Any) -> bool:
+    """The same figure inputs: arrays by identity (the very arrays, not equal copies), containers
+    element by element, anything else by ==."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return a is b
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return type(a) is type(b) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    try:
+        return bool(a == b)
+    except Exception:  # noqa: BLE001 - incomparable: not the same
+        return False
+
+
+class FigurePool:
+    """Forked workers that draw figures while this process goes on (issue 16): `submit` hands a job
+    to the next free worker at once (the job is pickled: the pool may be forked before its data
+    exist, e.g. at the start of the validate stage, so that the hazard-map figures, which need only
+    the maps, are drawn while the grading runs); `png` returns a job's bytes, waiting for its worker,
+    or draws it here if it was never submitted. A job submitted again under the same name with the
+    same inputs (`_same`) is not drawn twice. The bytes are those of `FigureJob.png` in this process
+    (the same code and state in a fork; tests/test_fast_paths.py). workers <= 1: no pool, every job
+    is drawn here when its bytes are asked for. A context manager: leaving it ends the workers."""
+
+    def __init__(self, workers: int):
+        self.workers = int(workers)
+        self._pool = None
+        self._submitted: dict[str, tuple[FigureJob, Any]] = {}
+        if self.workers > 1:
+            try:
+                self._pool = multiprocessing.get_context("fork").Pool(self.workers)
+            except OSError:  # no fork (resource limits): draw here
+                self.workers = 1
+
+    def submit(self, job: FigureJob) -> None:
+        if self._pool is None or job.name is None:
+            return
+        prior = self._submitted.get(job.name)
+        if prior is not None and prior[0].fn is job.fn and _same((prior[0].args, prior[0].kwargs), (job.args, job.kwargs)):
+            return
+        self._submitted[job.name] = (job, self._pool.apply_async(_render_job, (job,)))
+
+    def png(self, job: FigureJob) -> bytes:
+        prior = self._submitted.get(job.name) if job.name is not None else None
+        if prior is not None and prior[0].fn is job.fn and _same((prior[0].args, prior[0].kwargs), (job.args, job.kwargs)):
+            return prior[1].get()
+        return job.png()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.close()
+            self._pool.join()
+            self._pool = None
+
+    def __enter__(self) -> "FigurePool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._pool is not None and exc[0] is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+        self.close()
+
+
 MARK_TEXT = {"pass": "✔ pass", "warn": "! warn", "fail": "✘ FAIL", "skip": "– skip"}
 
 
@@ -248,6 +337,7 @@ class HtmlReport:
     parts: list[str] = field(default_factory=list)
     pngs: dict[str, bytes] = field(default_factory=dict)
     views: int = 0  # interactive views: plotly.js is inlined when there is at least one
+    pool: FigurePool | None = field(default=None, repr=False)  # draws queued figures at once (FigurePool)
 
     def heading(self, text: str) -> None:
         self.parts.append(f"<h2>{html.escape(text)}</h2>")
@@ -320,12 +410,19 @@ class HtmlReport:
                    weight: float = 1.0, **kwargs: Any) -> None:
         """Queue a figure (drawn by `render_figures`) at this place of the page; `weight`: its relative
         drawing cost (scheduling only)."""
-        self.parts.append(FigureJob(fn, tuple(args), kwargs, caption, name, weight))
+        job = FigureJob(fn, tuple(args), kwargs, caption, name, weight)
+        self.parts.append(job)
+        if self.pool is not None:
+            self.pool.submit(job)
 
     def render_figures(self, workers: int | None = None) -> None:
-        """Draw the queued figures (see render_pngs) into their places."""
+        """Draw the queued figures into their places: from the report's pool (FigurePool) when it has
+        one, else render_pngs (forked workers per figure_workers, or here)."""
         slots = [i for i, p in enumerate(self.parts) if isinstance(p, FigureJob)]
-        pngs = render_pngs([self.parts[i] for i in slots], workers)
+        if self.pool is not None:
+            pngs = [self.pool.png(self.parts[i]) for i in slots]
+        else:
+            pngs = render_pngs([self.parts[i] for i in slots], workers)
         for i, png in zip(slots, pngs):
             job = self.parts[i]
             self.parts[i] = self._figure_html(png, job.caption, job.name)

@@ -9,7 +9,7 @@ import numpy as np
 from hdtsim.validation.figures import (maps_figure, point_cloud_figure, residual_histograms_figure,
                                        safe_map_3d_figure, safe_map_with_hazards_figure, target_wireframe_mrf,
                                        trajectories_3d_figure, trajectories_figure, trajectory_errors_figure)
-from hdtsim.validation.html import HtmlReport, Mark, Reason
+from hdtsim.validation.html import FigureJob, FigurePool, HtmlReport, Mark, Reason
 from hdtsim.validation.validate import Validation
 from hdtsim.validation.verdicts import Judgement, judge
 
@@ -55,13 +55,34 @@ def grading_rows(metrics: dict[str, Any]) -> list[list[Any]]:
     return rows
 
 
-def build_report(val: Validation, manifest: dict[str, Any]) -> HtmlReport:
+def map_extent(z: dict[str, Any]) -> tuple[float, float, float, float]:
+    """(u0, u1, v0, v1), metres: the outer edges of a maps_<name>.npz's bins."""
+    u, v = z["u_centres_m"], z["v_centres_m"]
+    b = float(z["bin_m"])
+    return (u[0] - b / 2, u[-1] + b / 2, v[0] - b / 2, v[-1] + b / 2)
+
+
+def maps_job(name: str, z: dict[str, Any]) -> FigureJob:
+    """The hazard-maps figure (Fig. 13) of trajectory `name` from its maps (products/maps_<name>.npz):
+    it needs nothing of the grading, so the validate stage can have it drawn while it grades."""
+    return FigureJob(maps_figure, ({"elevation": z["height_m"], "slope_deg": z["slope_deg"],
+                                    "roughness": z["roughness_m"], "safety": z["safety"]}, map_extent(z),
+                                   f"{name}: elevation, slope, roughness, safe map",
+                                   {"slope_deg": 15.0, "roughness": 0.5}),
+                     caption=f"Hazard maps, {name}", name=f"fig13_maps_{name}", weight=3.0)
+
+
+def build_report(val: Validation, manifest: dict[str, Any], pool: FigurePool | None = None) -> HtmlReport:
+    """The report of `val`; `pool`: forked workers that draw each figure as soon as it is queued (the
+    figures already submitted to it, e.g. `maps_job`'s, are not drawn again); else they are drawn
+    together at the end (validation.html.render_pngs)."""
     m = val.metrics
     cfg = manifest.get("config", {})
     j = judgement_of(m, cfg)
     rep = HtmlReport(f"hdtsim run report: {cfg.get('name', '?')}",
                      f"seed {manifest.get('seed')}, stages {', '.join(dict.fromkeys(manifest.get('stages', [])))}; "
-                     f"versions {', '.join(f'{k} {v}' for k, v in manifest.get('versions', {}).items() if k in ('hdtsim', 'mitsuba', 'cadquery'))}")
+                     f"versions {', '.join(f'{k} {v}' for k, v in manifest.get('versions', {}).items() if k in ('hdtsim', 'mitsuba', 'cadquery'))}",
+                     pool=pool)
     add_banner(rep, j)
     rep.paragraph("A simulated rerun of the JPL hazard-detection sled test (Johnson & Skulsky, AAS 02-024). "
                   "Every product of the detection chain, computed only from what the instruments recorded, is "
@@ -172,14 +193,9 @@ def build_report(val: Validation, manifest: dict[str, Any]) -> HtmlReport:
                        "max height in footprint (m)", "mark", "reason"], rows)
         for name, entry in val.plots["maps"].items():
             z = entry["maps"]
-            u, v = z["u_centres_m"], z["v_centres_m"]
-            b = float(z["bin_m"])
-            extent = (u[0] - b / 2, u[-1] + b / 2, v[0] - b / 2, v[-1] + b / 2)
-            rep.figure_job(maps_figure, ({"elevation": z["height_m"], "slope_deg": z["slope_deg"],
-                                          "roughness": z["roughness_m"], "safety": z["safety"]}, extent,
-                                         f"{name}: elevation, slope, roughness, safe map",
-                                         {"slope_deg": 15.0, "roughness": 0.5}),
-                           f"Hazard maps, {name}", name=f"fig13_maps_{name}", weight=3.0)
+            extent = map_extent(z)
+            job = maps_job(name, z)
+            rep.figure_job(job.fn, job.args, job.caption, name=job.name, weight=job.weight)
             from_frame = lambda p: np.column_stack([(p - z["frame_origin_m"]) @ z["frame_e_u"],  # noqa: E731
                                                     (p - z["frame_origin_m"]) @ z["frame_e_v"]])
             hz = entry.get("hemispheres_mrf")

@@ -69,11 +69,26 @@ def validate_and_report(run: RunDir, scenario, timings_s: dict[str, float] | Non
     ext = dict(manifest.get("extra", {}))
     ext.update(extra or {})
     hz = getattr(scenario.pipeline, "hazards", None)
-    from hdtsim.validation.report import build_report  # matplotlib: imported only when grading
+    from hdtsim.validation.html import FigurePool, figure_workers
+    from hdtsim.validation.report import maps_job  # matplotlib: imported only when grading
+    from hdtsim.validation.validate import read_run_maps
+
+    maps = read_run_maps(run)
+    # where CPUs are idle, forked workers draw the figures while this process grades: the hazard maps'
+    # from the start (they need only the maps), the others as the report queues them; else (one worker:
+    # a campaign worker, a busy machine) every figure is drawn here, after the grading
+    with FigurePool(figure_workers(5 + 2 * len(maps))) as pool:
+        for name, z in maps.items():
+            pool.submit(maps_job(name, z))
+        return _grade_and_report(run, scenario, manifest, timings, ext, hz, maps, pool)
+
+
+def _grade_and_report(run: RunDir, scenario, manifest, timings, ext, hz, maps, pool) -> dict[str, Any]:
+    from hdtsim.validation.report import build_report
     from hdtsim.validation.validate import validate_run
 
     val = validate_run(run, roughness_threshold_m=getattr(hz, "roughness_threshold_m", 0.5),
-                       slope_threshold_deg=getattr(hz, "slope_threshold_deg", 15.0))
+                       slope_threshold_deg=getattr(hz, "slope_threshold_deg", 15.0), maps=maps)
     lidar_extra = ext.get("lidar", {}) if isinstance(ext.get("lidar"), dict) else {}
     if "scans_of_target" in lidar_extra:
         val.metrics["lidar"]["scans_of_target"] = lidar_extra["scans_of_target"]
@@ -89,7 +104,7 @@ def validate_and_report(run: RunDir, scenario, timings_s: dict[str, float] | Non
     stages = list(manifest.get("stages", [])) or list(timings)
     rep = build_report(val, {**manifest, "config": scenario.to_dict(), "seed": scenario.seed, "timings_s": timings,
                              "stages": [s for s in stages if "." not in s] + ["validate"],
-                             "versions": manifest.get("versions") or package_versions()})
+                             "versions": manifest.get("versions") or package_versions()}, pool=pool)
     write_text_atomic(run.validation / "report.html", rep.render())
     for name, png in rep.pngs.items():
         write_bytes_atomic(run.validation / "figures" / f"{name}.png", png)

@@ -105,8 +105,17 @@ def at_threshold_band_m(shape_entry: dict | None, exact_entry: dict | None, sigm
     return 0.0
 
 
+def read_run_maps(run: RunDir) -> dict[str, dict[str, np.ndarray]]:
+    """Every products/maps_<name>.npz of the run, by trajectory name (what validate_run grades)."""
+    return {name: read_maps(run.products / f"maps_{name}.npz") for name in TRAJECTORY_NAMES[1:]
+            if (run.products / f"maps_{name}.npz").exists()}
+
+
 def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshold_deg: float = 15.0,
-                 shape_gate_m: float = 1.5, at_threshold_sigmas: float = 2.0) -> Validation:
+                 shape_gate_m: float = 1.5, at_threshold_sigmas: float = 2.0,
+                 maps: dict[str, dict[str, np.ndarray]] | None = None) -> Validation:
+    """Grade the run. `maps`: the run's maps as read_run_maps returns them, if the caller has read them
+    already (the validate stage, which has their figures drawn while this grades); else read here."""
     truth, target_doc = read_target_json(run.truth / "target.json")
     built, built_doc = truth, target_doc  # the as-built wall (rendered); graded against the as-surveyed model
     if (run.truth / SURVEYED_JSON).exists():
@@ -202,8 +211,7 @@ def validate_run(run: RunDir, roughness_threshold_m: float = 0.5, slope_threshol
     # ------------------------------------------------------------------ same hazards
     hz_idx = truth.true_hazards(roughness_threshold_m)
     metrics["hazards"]["n_true"] = int(len(hz_idx))
-    maps_of = {name: read_maps(run.products / f"maps_{name}.npz") for name in TRAJECTORY_NAMES[1:]
-               if (run.products / f"maps_{name}.npz").exists()}  # read once: here and truth_model_section
+    maps_of = read_run_maps(run) if maps is None else maps  # read once: here and truth_model_section
     per_hazard_info = _hazard_sampling(truth, hz_idx, clouds.get("exact"), lid)
     for name in TRAJECTORY_NAMES[1:]:
         if name in diverged:
