@@ -183,6 +183,40 @@ def maps_figure(maps: Mapping[str, np.ndarray], extent: tuple[float, float, floa
     return fig
 
 
+_MAP_KEYS = ("elevation", "slope_deg", "roughness", "safety")
+
+
+def maps_figures(series: Sequence[tuple]):
+    """maps_figure(*args) for each args of `series`, one after the other (a generator: draw or save each
+    figure before asking for the next). Where an entry has the layout of the one before (the same map
+    keys, extent and thresholds: a run's trajectories share the map grid), the same figure is redrawn
+    with the new maps and title instead of building a new one: the axes, colour bars and their ticks
+    are made once (0.4 s less CPU for hdt1b's four, issue 16), and the pixels are those of a new
+    figure (tests/test_validation_figures.py)."""
+    fig, prev = None, None
+    for args in series:
+        maps, extent, title = args[0], args[1], args[2]
+        thresholds = dict(args[3]) if len(args) > 3 and args[3] else {}
+        keys = tuple(k for k in _MAP_KEYS if k in maps)
+        key = (keys, tuple(float(x) for x in extent), tuple(sorted(thresholds.items())))
+        # reused only where the one autoscaled colour range is the elevation's and it has finite values
+        reusable = (all(thresholds.get(k) is not None for k in ("slope_deg", "roughness") if k in keys)
+                    and ("elevation" not in keys or np.isfinite(np.asarray(maps["elevation"], float)).any()))
+        if fig is not None and key == prev and reusable:
+            images = [ax.images[0] for ax in fig.axes if ax.images]
+            for im, k in zip(images, keys):
+                im.set_data(np.asarray(maps[k], float))
+                if k == "elevation":  # as a new imshow does: the colour range from the data
+                    im.norm.vmin = None
+                    im.norm.vmax = None
+                    im.autoscale_None()
+            fig._suptitle.set_text(title)
+        else:
+            fig = maps_figure(*args)
+            prev = key if reusable else None
+        yield fig
+
+
 def safe_map_with_hazards_figure(safety: np.ndarray, extent: tuple[float, float, float, float],
                                  hemispheres_uv: np.ndarray, radii_m: np.ndarray, detected: np.ndarray | None,
                                  site_uv: np.ndarray | None, lander_diameter_m: float, title: str):

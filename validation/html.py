@@ -86,7 +86,7 @@ _CHECK_SCRIPT = """
 PNG_COMPRESS_LEVEL = 3  # zlib level of the report's PNGs (issue 16, docs/metrics.md "Speed")
 
 
-def figure_png(fig, dpi: int = 110) -> bytes:
+def figure_png(fig, dpi: int = 110, close: bool = True) -> bytes:
     """The figure as PNG bytes, then closed. A figure laid out by validation.figures.fixed_layout is
     saved as laid out, as an RGB PNG (the canvas is opaque: the same pixels as matplotlib's RGBA PNG,
     whose alpha is 255 everywhere) at zlib level PNG_COMPRESS_LEVEL: 0.36 s instead of 0.54 s of CPU for
@@ -108,7 +108,8 @@ def figure_png(fig, dpi: int = 110) -> bytes:
         img.save(buf, format="png", dpi=(dpi, dpi), compress_level=PNG_COMPRESS_LEVEL)
     else:
         fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight", metadata={"Software": None})
-    plt.close(fig)
+    if close:
+        plt.close(fig)
     return buf.getvalue()
 
 
@@ -126,12 +127,58 @@ class FigureJob:
     def png(self) -> bytes:
         return figure_png(self.fn(*self.args, **self.kwargs))
 
+    @property
+    def key(self) -> str | None:
+        return self.name
+
+    def render(self) -> bytes:
+        return self.png()
+
+
+@dataclass(frozen=True)
+class FigureSeriesJob:
+    """Several figures from one call: fn(*args, **kwargs) yields Figures (possibly one figure redrawn,
+    e.g. validation.figures.maps_figures), each saved before the next is asked for. Its figures take
+    their places in the page through `FigureSlot`s."""
+
+    fn: Callable[..., Any]
+    args: tuple = ()
+    kwargs: dict = field(default_factory=dict)
+    captions: tuple = ()
+    names: tuple = ()
+    weight: float = 1.0
+
+    @property
+    def key(self) -> str:
+        return "+".join(str(n) for n in self.names)
+
+    def render(self) -> list[bytes]:
+        out, figs = [], []
+        try:
+            for fig in self.fn(*self.args, **self.kwargs):
+                figs.append(fig)
+                out.append(figure_png(fig, close=False))
+        finally:
+            import matplotlib.pyplot as plt
+
+            for fig in {id(f): f for f in figs}.values():
+                plt.close(fig)
+        return out
+
+
+@dataclass(frozen=True)
+class FigureSlot:
+    """The place of figure `index` of a FigureSeriesJob in the page."""
+
+    job: FigureSeriesJob
+    index: int
+
 
 _FORKED_JOBS: list[FigureJob] = []  # the jobs a forked worker reads (inherited, not pickled)
 
 
-def _render_forked(i: int) -> bytes:
-    return _FORKED_JOBS[i].png()
+def _render_forked(i: int):
+    return _FORKED_JOBS[i].render()
 
 
 WORKER_THREADS_ENV = "HDTSIM_WORKER_THREADS"  # a campaign worker's share of the cores (campaign.executor.limit_threads)
@@ -191,8 +238,9 @@ def figure_workers(n_jobs: int) -> int:
     return workers if workers >= 2 else 1
 
 
-def render_pngs(jobs: Sequence[FigureJob], workers: int | None = None) -> list[bytes]:
-    """The PNG bytes of every job, in order (forked workers per `figure_workers`, else serially)."""
+def render_pngs(jobs: Sequence[FigureJob | FigureSeriesJob], workers: int | None = None) -> list:
+    """The PNG bytes of every job (a list of them for a FigureSeriesJob), in order (forked workers per
+    `figure_workers`, else serially)."""
     global _FORKED_JOBS
     workers = figure_workers(len(jobs)) if workers is None else workers
     if workers > 1:
@@ -209,11 +257,11 @@ def render_pngs(jobs: Sequence[FigureJob], workers: int | None = None) -> list[b
             pass
         finally:
             _FORKED_JOBS = []
-    return [job.png() for job in jobs]
+    return [job.render() for job in jobs]
 
 
-def _render_job(job: FigureJob) -> bytes:
-    return job.png()
+def _render_job(job):
+    return job.render()
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -251,19 +299,22 @@ class FigurePool:
             except OSError:  # no fork (resource limits): draw here
                 self.workers = 1
 
-    def submit(self, job: FigureJob) -> None:
-        if self._pool is None or job.name is None:
-            return
-        prior = self._submitted.get(job.name)
-        if prior is not None and prior[0].fn is job.fn and _same((prior[0].args, prior[0].kwargs), (job.args, job.kwargs)):
-            return
-        self._submitted[job.name] = (job, self._pool.apply_async(_render_job, (job,)))
+    def _prior(self, job):
+        prior = self._submitted.get(job.key) if job.key is not None else None
+        if (prior is not None and type(prior[0]) is type(job) and prior[0].fn is job.fn
+                and _same((prior[0].args, prior[0].kwargs), (job.args, job.kwargs))):
+            return prior[1]
+        return None
 
-    def png(self, job: FigureJob) -> bytes:
-        prior = self._submitted.get(job.name) if job.name is not None else None
-        if prior is not None and prior[0].fn is job.fn and _same((prior[0].args, prior[0].kwargs), (job.args, job.kwargs)):
-            return prior[1].get()
-        return job.png()
+    def submit(self, job: FigureJob | FigureSeriesJob) -> None:
+        if self._pool is None or job.key is None or self._prior(job) is not None:
+            return
+        self._submitted[job.key] = (job, self._pool.apply_async(_render_job, (job,)))
+
+    def png(self, job: FigureJob | FigureSeriesJob):
+        """job.render()'s result: the PNG bytes (a list of them for a FigureSeriesJob)."""
+        prior = self._prior(job)
+        return prior.get() if prior is not None else job.render()
 
     def close(self) -> None:
         if self._pool is not None:
@@ -415,17 +466,37 @@ class HtmlReport:
         if self.pool is not None:
             self.pool.submit(job)
 
+    def figure_series(self, fn: Callable[..., Any], args: tuple = (), captions: Sequence[str] = (),
+                      names: Sequence[str] = (), weight: float = 1.0, **kwargs: Any) -> FigureSeriesJob:
+        """A FigureSeriesJob (fn yields one figure per name), drawn by `render_figures` (submitted to the
+        report's pool at once); place its figures with `figure_slot`."""
+        job = FigureSeriesJob(fn, tuple(args), kwargs, tuple(captions), tuple(names), weight)
+        if self.pool is not None:
+            self.pool.submit(job)
+        return job
+
+    def figure_slot(self, job: FigureSeriesJob, index: int) -> None:
+        """Figure `index` of `job` at this place of the page."""
+        self.parts.append(FigureSlot(job, index))
+
     def render_figures(self, workers: int | None = None) -> None:
         """Draw the queued figures into their places: from the report's pool (FigurePool) when it has
         one, else render_pngs (forked workers per figure_workers, or here)."""
-        slots = [i for i, p in enumerate(self.parts) if isinstance(p, FigureJob)]
-        if self.pool is not None:
-            pngs = [self.pool.png(self.parts[i]) for i in slots]
-        else:
-            pngs = render_pngs([self.parts[i] for i in slots], workers)
-        for i, png in zip(slots, pngs):
-            job = self.parts[i]
-            self.parts[i] = self._figure_html(png, job.caption, job.name)
+        slots = [i for i, p in enumerate(self.parts) if isinstance(p, (FigureJob, FigureSlot))]
+        jobs: list = []
+        for i in slots:
+            job = self.parts[i].job if isinstance(self.parts[i], FigureSlot) else self.parts[i]
+            if not any(j is job for j in jobs):
+                jobs.append(job)
+        out = [self.pool.png(j) for j in jobs] if self.pool is not None else render_pngs(jobs, workers)
+        for i in slots:
+            p = self.parts[i]
+            job = p.job if isinstance(p, FigureSlot) else p
+            res = out[next(k for k, j in enumerate(jobs) if j is job)]
+            if isinstance(p, FigureSlot):
+                self.parts[i] = self._figure_html(res[p.index], job.captions[p.index], job.names[p.index])
+            else:
+                self.parts[i] = self._figure_html(res, job.caption, job.name)
 
     def render(self) -> str:
         self.render_figures()

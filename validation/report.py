@@ -6,10 +6,10 @@ from typing import Any
 
 import numpy as np
 
-from hdtsim.validation.figures import (maps_figure, point_cloud_figure, residual_histograms_figure,
+from hdtsim.validation.figures import (maps_figures, point_cloud_figure, residual_histograms_figure,
                                        safe_map_3d_figure, safe_map_with_hazards_figure, target_wireframe_mrf,
                                        trajectories_3d_figure, trajectories_figure, trajectory_errors_figure)
-from hdtsim.validation.html import FigureJob, FigurePool, HtmlReport, Mark, Reason
+from hdtsim.validation.html import FigurePool, FigureSeriesJob, HtmlReport, Mark, Reason
 from hdtsim.validation.validate import Validation
 from hdtsim.validation.verdicts import Judgement, judge
 
@@ -62,14 +62,20 @@ def map_extent(z: dict[str, Any]) -> tuple[float, float, float, float]:
     return (u[0] - b / 2, u[-1] + b / 2, v[0] - b / 2, v[-1] + b / 2)
 
 
-def maps_job(name: str, z: dict[str, Any]) -> FigureJob:
-    """The hazard-maps figure (Fig. 13) of trajectory `name` from its maps (products/maps_<name>.npz):
-    it needs nothing of the grading, so the validate stage can have it drawn while it grades."""
-    return FigureJob(maps_figure, ({"elevation": z["height_m"], "slope_deg": z["slope_deg"],
-                                    "roughness": z["roughness_m"], "safety": z["safety"]}, map_extent(z),
-                                   f"{name}: elevation, slope, roughness, safe map",
-                                   {"slope_deg": 15.0, "roughness": 0.5}),
-                     caption=f"Hazard maps, {name}", name=f"fig13_maps_{name}", weight=3.0)
+def maps_series_args(maps_of: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The hazard-maps figures (Fig. 13), one per trajectory of `maps_of` ({name: its
+    products/maps_<name>.npz}), as HtmlReport.figure_series / FigureSeriesJob arguments: they need
+    nothing of the grading, so the validate stage can have them drawn while it grades."""
+    series = tuple(({"elevation": z["height_m"], "slope_deg": z["slope_deg"], "roughness": z["roughness_m"],
+                     "safety": z["safety"]}, map_extent(z), f"{name}: elevation, slope, roughness, safe map",
+                    {"slope_deg": 15.0, "roughness": 0.5}) for name, z in maps_of.items())
+    return {"fn": maps_figures, "args": (series,), "captions": tuple(f"Hazard maps, {n}" for n in maps_of),
+            "names": tuple(f"fig13_maps_{n}" for n in maps_of), "weight": 3.0 * len(maps_of)}
+
+
+def maps_series_job(maps_of: dict[str, dict[str, Any]]) -> FigureSeriesJob:
+    """maps_series_args as a job (what the validate stage submits before grading)."""
+    return FigureSeriesJob(**maps_series_args(maps_of))
 
 
 def build_report(val: Validation, manifest: dict[str, Any], pool: FigurePool | None = None) -> HtmlReport:
@@ -191,11 +197,11 @@ def build_report(val: Validation, manifest: dict[str, Any], pool: FigurePool | N
         if rows:
             rep.table(["trajectory", "site status", "site u (m)", "site v (m)", "truly safe",
                        "max height in footprint (m)", "mark", "reason"], rows)
-        for name, entry in val.plots["maps"].items():
+        series = rep.figure_series(**maps_series_args({n: e["maps"] for n, e in val.plots["maps"].items()}))
+        for k, (name, entry) in enumerate(val.plots["maps"].items()):
             z = entry["maps"]
             extent = map_extent(z)
-            job = maps_job(name, z)
-            rep.figure_job(job.fn, job.args, job.caption, name=job.name, weight=job.weight)
+            rep.figure_slot(series, k)
             from_frame = lambda p: np.column_stack([(p - z["frame_origin_m"]) @ z["frame_e_u"],  # noqa: E731
                                                     (p - z["frame_origin_m"]) @ z["frame_e_v"]])
             hz = entry.get("hemispheres_mrf")

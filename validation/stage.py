@@ -70,7 +70,7 @@ def validate_and_report(run: RunDir, scenario, timings_s: dict[str, float] | Non
     ext.update(extra or {})
     hz = getattr(scenario.pipeline, "hazards", None)
     from hdtsim.validation.html import FigurePool, figure_workers
-    from hdtsim.validation.report import maps_job  # matplotlib: imported only when grading
+    from hdtsim.validation.report import maps_series_job  # matplotlib: imported only when grading
     from hdtsim.validation.validate import read_run_maps
 
     maps = read_run_maps(run)
@@ -78,8 +78,7 @@ def validate_and_report(run: RunDir, scenario, timings_s: dict[str, float] | Non
     # from the start (they need only the maps), the others as the report queues them; else (one worker:
     # a campaign worker, a busy machine) every figure is drawn here, after the grading
     with FigurePool(figure_workers(5 + 2 * len(maps))) as pool:
-        for name, z in maps.items():
-            pool.submit(maps_job(name, z))
+        pool.submit(maps_series_job(maps))
         return _grade_and_report(run, scenario, manifest, timings, ext, hz, maps, pool)
 
 
