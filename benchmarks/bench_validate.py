@@ -6,8 +6,9 @@ RUN is a finished run directory (e.g. `hdtsim run hdt1b --out RUN`); it is copie
 validation/, into a temporary directory and graded there (RUN is not touched). Printed, with the
 machine and its load average (a shared machine: compare CPU seconds):
   - the imports the stage pays (validation.validate, validation.report; once, first);
-  - validate_run (the grading: metrics only) and each figure of the report drawn on its own, here,
-    serially (wall, CPU, PNG size), then their sum;
+  - validate_run (the grading: metrics only) and each figure job of the report drawn on its own, here,
+    serially (wall, CPU, PNG size; the hazard maps are one job, a figure redrawn for each trajectory),
+    then their sum;
   - the whole stage (validation.stage.validate_and_report: metrics.json, report.html, figures/*.png)
     with the figures drawn in forked workers (one per CPU; the stage's default where a CPU is free)
     and drawn here, one after the other (workers=1), the two modes interleaved: wall and CPU including the
@@ -95,20 +96,32 @@ def main() -> None:
             val.metrics["verdicts"] = judge(_clean(val.metrics), sc.to_dict(), None).to_json()
 
             queue = H.HtmlReport.render_figures
-            H.HtmlReport.render_figures = lambda self, workers=None: jobs.extend(
-                p for p in self.parts if isinstance(p, H.FigureJob))
+            slot = getattr(H, "FigureSlot", ())  # a series of figures drawn by one job (this tree; not older ones)
+
+            def _collect(self, workers=None):
+                for p in self.parts:
+                    job = p.job if slot and isinstance(p, slot) else p if isinstance(p, H.FigureJob) else None
+                    if job is not None and not any(j is job for j in jobs):
+                        jobs.append(job)
+
+            H.HtmlReport.render_figures = _collect
             try:
                 build_report(val, {**manifest, "config": sc.to_dict()})
             finally:
                 H.HtmlReport.render_figures = queue
-            jobs[0].png()  # the first figure of a process pays font and mathtext caches: untimed
+            draw = [getattr(j, "render", getattr(j, "png", None)) for j in jobs]
+            draw[0]()  # the first figure of a process pays font and mathtext caches: untimed
             tot_w = tot_c = 0.0
-            for job in jobs:
-                r = [timed(job.png) for _ in range(args.repeat)]
+            n_fig = 0
+            for job, fn in zip(jobs, draw):
+                r = [timed(fn) for _ in range(args.repeat)]
                 w, c = statistics.median(x[1] for x in r), statistics.median(x[2] for x in r)
                 tot_w, tot_c = tot_w + w, tot_c + c
-                print(f"  figure {str(job.name):25s} wall {w:6.2f}  cpu {c:6.2f}  {len(r[-1][0]) / 1e3:7.1f} kB")
-            print(f"{'  figures, sum (serial)':34s} wall {tot_w:6.2f}  cpu {tot_c:6.2f}  ({len(jobs)} figures)")
+                pngs = r[-1][0] if isinstance(r[-1][0], list) else [r[-1][0]]
+                n_fig += len(pngs)
+                name = job.name if isinstance(job, H.FigureJob) else f"{job.names[0]} .. ({len(pngs)})"
+                print(f"  figure {str(name):25s} wall {w:6.2f}  cpu {c:6.2f}  {sum(map(len, pngs)) / 1e3:7.1f} kB")
+            print(f"{'  figures, sum (serial)':34s} wall {tot_w:6.2f}  cpu {tot_c:6.2f}  ({n_fig} figures)")
 
         cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         modes = (("stage, figures in forked workers", min(cpus, 13)), ("stage, figures drawn here", 1))

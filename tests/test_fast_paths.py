@@ -236,3 +236,38 @@ def test_parallel_figures_give_the_serial_bytes():
                                                         "attitude_error_mrad": t + k}},), name=f"f{k}")
             for k in range(3)]
     assert render_pngs(jobs, workers=2) == render_pngs(jobs, workers=1)
+
+
+def test_figure_pool_draws_each_job_once_with_the_serial_bytes():
+    """FigurePool (issue 16): jobs submitted before they are asked for come back with the bytes drawn
+    here; a job queued again with the very same inputs is not drawn again, one with equal but other
+    arrays is (the pool cannot know they are the same figure); a series job returns its list."""
+    pytest.importorskip("matplotlib")
+    from hdtsim.validation.figures import trajectory_errors_figure
+    from hdtsim.validation.html import FigureJob, FigurePool
+    from hdtsim.validation.report import maps_series_job
+
+    t = np.linspace(0, 10, 200)
+    data = [{"x": {"t_s": t, "position_error_m": np.abs(np.sin(t * k)) + 0.01, "attitude_error_mrad": t + k}}
+            for k in range(3)]
+    jobs = [FigureJob(trajectory_errors_figure, (d,), name=f"f{k}") for k, d in enumerate(data)]
+    u = np.arange(40) * 0.25
+    v = np.arange(12) * 0.25
+    z = {"u_centres_m": u, "v_centres_m": v, "bin_m": 0.25, "height_m": np.outer(np.sin(v), np.cos(u)),
+         "slope_deg": np.full((12, 40), 3.0), "roughness_m": np.full((12, 40), 0.1), "safety": np.zeros((12, 40))}
+    series = maps_series_job({"a": z, "b": {**z, "height_m": 2 * z["height_m"]}})
+    serial = [j.render() for j in jobs] + [series.render()]
+    with FigurePool(2) as pool:
+        assert pool.workers == 2
+        for j in jobs + [series]:
+            pool.submit(j)
+        pool.submit(FigureJob(trajectory_errors_figure, (data[0],), name="f0"))  # the same job again
+        assert len(pool._submitted) == 4
+        copy = FigureJob(trajectory_errors_figure, ({"x": dict(data[1]["x"], t_s=t.copy())},), name="f1")
+        pool.submit(copy)  # equal values, other arrays: drawn anew
+        assert pool._submitted["f1"][0] is copy
+        got = [pool.png(j) for j in jobs[:1] + [copy, jobs[2], series]]
+    assert got == serial
+    with FigurePool(1) as pool:  # no workers: drawn here when asked for
+        pool.submit(jobs[0])
+        assert pool._submitted == {} and pool.png(jobs[0]) == serial[0]

@@ -145,3 +145,42 @@ def test_residual_histograms_draw_the_clipped_counts():
         assert top_edge[:, 1].max() == counts.max()
         assert counts.sum() == sel.sum()
         assert f"n={sel.sum()}" in ax.get_title() and f"std {np.std(r[sel]) * 100:.1f} cm" in ax.get_title()
+
+
+def test_maps_figures_redrawn_give_the_pixels_of_new_figures():
+    """maps_figures (issue 16) redraws one figure for entries of the same layout: each PNG must be the
+    one a new maps_figure gives (bytes: same pixels, same encoder), across a changed elevation range
+    (the autoscaled colour bar), a title, NaN bins, and a change of extent (a new figure)."""
+    maps, extent = _maps()
+    th = {"slope_deg": 15.0, "roughness": 0.5}
+    m2 = {k: v * (3.0 if k != "safety" else 1) - (0.4 if k == "elevation" else 0) for k, v in maps.items()}
+    m2["elevation"] = m2["elevation"].copy()
+    m2["elevation"][:5, :40] = np.nan
+    m3, e3 = _maps(nu=120, nv=50)
+    series = [(maps, extent, "first", th), (m2, extent, "second", th), (m3, e3, "third", th), (m3, e3, "fourth", th)]
+    redrawn, figs = [], []
+    for fig in F.maps_figures(series):
+        figs.append(fig)
+        redrawn.append(figure_png(fig, close=False))
+    assert figs[0] is figs[1] and figs[2] is not figs[1] and figs[3] is figs[2]  # reused where the layout is the same
+    fresh = [figure_png(F.maps_figure(*args)) for args in series]
+    assert redrawn[0] != redrawn[1]  # the data and title did change
+    for k, (a, b) in enumerate(zip(redrawn, fresh)):
+        assert a == b, f"entry {k}: a redrawn figure differs from a new one"
+
+
+def test_fixed_layout_png_is_rgb_with_matplotlibs_pixels():
+    """figure_png saves a fixed-layout figure as RGB (its canvas is opaque) with the pixels of
+    matplotlib's own RGBA PNG of it, at the same size and dpi."""
+    from PIL import Image
+
+    maps, extent = _maps()
+    ours = Image.open(io.BytesIO(figure_png(F.maps_figure(maps, extent, "m", {"slope_deg": 15.0, "roughness": 0.5}))))
+    fig = F.maps_figure(maps, extent, "m", {"slope_deg": 15.0, "roughness": 0.5})
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    theirs = Image.open(io.BytesIO(buf.getvalue()))
+    assert ours.mode == "RGB" and theirs.mode == "RGBA"
+    assert ours.info["dpi"] == pytest.approx(theirs.info["dpi"], abs=0.01)
+    a, b = np.asarray(ours.convert("RGBA")), np.asarray(theirs)
+    assert a.shape == b.shape and np.array_equal(a, b)
