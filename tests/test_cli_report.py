@@ -65,3 +65,30 @@ def test_validate_prints_the_same_verdict(small_run_dir):
     c = m["verdicts"]["counts"]
     assert r.stdout.splitlines()[0] == (f"verdict: {m['verdicts']['overall'].upper()} ({c['pass']} passed, "
                                         f"{c['warn']} warned, {c['fail']} failed, {c['skip']} skipped)")
+
+
+def test_figures_drawn_while_grading_give_the_one_process_files(small_run_dir, tmp_path, monkeypatch):
+    """The validate stage with its figures in a FigurePool forked before the grading (the maps series
+    presubmitted, the others as queued; issue 16) writes the very files of the stage drawn in one
+    process: metrics.json, report.html and every PNG, byte for byte."""
+    import shutil
+
+    import hdtsim.validation.html as H
+    from hdtsim.campaign.scenario import Scenario
+    from hdtsim.core.rundir import RunDir
+    from hdtsim.validation.stage import validate_and_report
+
+    out = {}
+    for workers in (2, 1):
+        d = tmp_path / f"w{workers}"
+        shutil.copytree(small_run_dir, d, ignore=lambda p, n: ["validation"] if p == str(small_run_dir) else [])
+        run = RunDir(d)
+        man = run.read_manifest()
+        monkeypatch.setattr(H, "figure_workers", lambda n, _w=workers: min(_w, n))
+        validate_and_report(run, Scenario.model_validate(man["config"]), manifest=man)
+        out[workers] = {p.relative_to(d / "validation").as_posix(): p.read_bytes()
+                        for p in sorted((d / "validation").rglob("*")) if p.is_file()}
+    assert len([k for k in out[1] if k.endswith(".png")]) >= 10
+    assert out[2].keys() == out[1].keys()
+    for k in out[1]:
+        assert out[2][k] == out[1][k], k
