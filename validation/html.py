@@ -10,11 +10,14 @@ is not blank: at least 8 distinct colours) and `data-views-done`.
 
 Verdict marks (`Mark`, `banner`) use the stylesheet's pass / warn / fail / skip classes.
 
-Figures can be queued (`figure_job`: the function that builds the Figure and its arguments) and
-rendered together (`render_figures`): in forked worker processes when the machine has more than one
-CPU, at least two are idle and this process is not itself a worker (a campaign's
-workers already use the cores), else here, one after the other. The PNG bytes are the same either
-way (the same matplotlib, state and code draw them); the page keeps the queued order.
+Figures can be queued (`figure_job`: the function that builds the Figure and its arguments;
+`figure_series` + `figure_slot`: several figures from one call, e.g. one figure redrawn) and rendered
+together (`render_figures`): in forked worker processes when this process's share of the CPUs
+(`cpu_share`: its affinity mask, capped by a campaign worker's HDTSIM_WORKER_THREADS) has at least two
+idle CPUs and this process is not itself a pool worker (a campaign's workers already use the cores),
+else here, one after the other. A report given a `FigurePool` hands each figure to a worker the moment
+it is queued (the validate stage forks the pool before grading). The PNG bytes are the same either way
+(the same matplotlib, state and code draw them); the page keeps the queued order.
 """
 from __future__ import annotations
 
