@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
+from hdtsim.core.cpus import WORKER_THREADS_ENV, usable_cpus  # noqa: F401 (WORKER_THREADS_ENV: also read by tests)
 from hdtsim.campaign.results import RESULTS, case_metrics, write_results
 from hdtsim.campaign.sweep import Case, Expansion
 from hdtsim.core.rundir import write_json_atomic
@@ -174,7 +175,7 @@ def worker_threads(workers: int, cpus: int | None = None) -> int | None:
     shared out (at least 1), or None (no limit) for a single worker. A case's numba kernels and Dr.Jit
     casts each start a thread per core; with every worker doing so, W workers on C cores run W*C
     threads that preempt one another (docs/campaigns.md, "Running": threads per worker)."""
-    cpus = (os.cpu_count() or 1) if cpus is None else cpus
+    cpus = usable_cpus() if cpus is None else cpus
     return None if workers <= 1 else max(1, cpus // workers)
 
 
@@ -191,6 +192,9 @@ def limit_threads(threads: int | None, drjit: bool = True) -> dict[str, int]:
     if not threads:
         return {}
     global _DRJIT_THREADS
+    # the worker's share of the cores, for the parts of a case that start processes or threads of their
+    # own (validation.html.figure_workers: the report's forked figures)
+    os.environ[WORKER_THREADS_ENV] = str(int(threads))
     if "numba" in sys.modules:  # its pool size is fixed now: a changed NUMBA_NUM_THREADS would make
         import numba            # every later compile in this process fail, so only the regions are capped
 

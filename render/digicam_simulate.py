@@ -17,6 +17,7 @@ from hdtsim.core.seeds import seed_sequence, stream
 from hdtsim.render import digicam_io as dio
 from hdtsim.render import exposure as ex
 from hdtsim.render.calibration import board_geometry, render_calibration_images, survey_board_poses, views_document
+from hdtsim.core.cpus import cpu_share
 from hdtsim.render.camera_model import CameraModel
 from hdtsim.render.digicam import DigicamRenderer, LightTable, light_table
 from hdtsim.render.scene import build_scene
@@ -161,7 +162,9 @@ def simulate_digicam(run: RunDir, dcfg, target_truth, model: SceneModel, poses: 
 
     # a frame's exposure, noise and files (numpy, RNG fills and PNG coding release the GIL) run on
     # FINISH_THREADS threads while the next batch is planned and cast; each frame has its own noise stream
-    with ThreadPoolExecutor(max_workers=FINISH_THREADS, thread_name_prefix="digicam-finish") as finisher:
+    # (one in a campaign worker whose share of the cores is one: core.cpus.cpu_share)
+    finish_threads = max(1, min(FINISH_THREADS, cpu_share()[1]))
+    with ThreadPoolExecutor(max_workers=finish_threads, thread_name_prefix="digicam-finish") as finisher:
         for k0 in range(0, F, nb):
             ks = np.arange(k0, min(F, k0 + nb))
             rendered = renderer.render_exposures(poses, ft.t_exposure_start_s[ks], ft.exposure_s)

@@ -10,11 +10,14 @@ is not blank: at least 8 distinct colours) and `data-views-done`.
 
 Verdict marks (`Mark`, `banner`) use the stylesheet's pass / warn / fail / skip classes.
 
-Figures can be queued (`figure_job`: the function that builds the Figure and its arguments) and
-rendered together (`render_figures`): in forked worker processes when the machine has more than one
-CPU, at least two are idle and this process is not itself a worker (a campaign's
-workers already use the cores), else here, one after the other. The PNG bytes are the same either
-way (the same matplotlib, state and code draw them); the page keeps the queued order.
+Figures can be queued (`figure_job`: the function that builds the Figure and its arguments;
+`figure_series` + `figure_slot`: several figures from one call, e.g. one figure redrawn) and rendered
+together (`render_figures`): in forked worker processes when this process's share of the CPUs
+(`cpu_share`: its affinity mask, capped by a campaign worker's HDTSIM_WORKER_THREADS) has at least two
+idle CPUs and this process is not itself a pool worker (a campaign's workers already use the cores),
+else here, one after the other. A report given a `FigurePool` hands each figure to a worker the moment
+it is queued (the validate stage forks the pool before grading). The PNG bytes are the same either way
+(the same matplotlib, state and code draw them); the page keeps the queued order.
 """
 from __future__ import annotations
 
@@ -22,10 +25,12 @@ import base64
 import html
 import io
 import multiprocessing
-import os
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
+import numpy as np
+
+from hdtsim.core.cpus import WORKER_THREADS_ENV, cpu_share  # noqa: F401 (the names validation used before)
 from hdtsim.core.cpus import idle_cpus as _idle_cpus  # the one measurement, shared with pipeline/
 
 _STYLE = """
@@ -83,15 +88,33 @@ _CHECK_SCRIPT = """
 """
 
 
-def figure_png(fig, dpi: int = 110) -> bytes:
+PNG_COMPRESS_LEVEL = 3  # zlib level of the report's PNGs (issue 16, docs/metrics.md "Speed")
+
+
+def figure_png(fig, dpi: int = 110, close: bool = True) -> bytes:
     """The figure as PNG bytes, then closed. A figure laid out by validation.figures.fixed_layout is
-    saved as laid out; any other is cropped to its drawn extent (bbox_inches="tight", one more draw)."""
-    buf = io.BytesIO()
-    tight = None if getattr(fig, "hdt_fixed_layout", False) else "tight"
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches=tight, metadata={"Software": None})
+    saved as laid out, as an RGB PNG (the canvas is opaque: the same pixels as matplotlib's RGBA PNG,
+    whose alpha is 255 everywhere) at zlib level PNG_COMPRESS_LEVEL: 0.36 s instead of 0.54 s of CPU for
+    a report's 13 figures and about the same bytes (matplotlib's RGBA at level 6); a figure with any
+    transparent pixel keeps its alpha. Any other figure is cropped to its drawn extent
+    (bbox_inches="tight", one more draw) and saved by matplotlib."""
     import matplotlib.pyplot as plt
 
-    plt.close(fig)
+    buf = io.BytesIO()
+    if getattr(fig, "hdt_fixed_layout", False):
+        raw = io.BytesIO()
+        fig.savefig(raw, format="rgba", dpi=dpi)  # the same draw as savefig(png), its pixels unencoded
+        w = int(fig.get_figwidth() * dpi)
+        rgba = np.frombuffer(raw.getvalue(), np.uint8).reshape(-1, w, 4)
+        from PIL import Image
+
+        img = Image.fromarray(np.ascontiguousarray(rgba[..., :3])) if (rgba[..., 3] == 255).all() \
+            else Image.fromarray(rgba, "RGBA")
+        img.save(buf, format="png", dpi=(dpi, dpi), compress_level=PNG_COMPRESS_LEVEL)
+    else:
+        fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight", metadata={"Software": None})
+    if close:
+        plt.close(fig)
     return buf.getvalue()
 
 
@@ -109,33 +132,78 @@ class FigureJob:
     def png(self) -> bytes:
         return figure_png(self.fn(*self.args, **self.kwargs))
 
+    @property
+    def key(self) -> str | None:
+        return self.name
+
+    def render(self) -> bytes:
+        return self.png()
+
+
+@dataclass(frozen=True)
+class FigureSeriesJob:
+    """Several figures from one call: fn(*args, **kwargs) yields Figures (possibly one figure redrawn,
+    e.g. validation.figures.maps_figures), each saved before the next is asked for. Its figures take
+    their places in the page through `FigureSlot`s."""
+
+    fn: Callable[..., Any]
+    args: tuple = ()
+    kwargs: dict = field(default_factory=dict)
+    captions: tuple = ()
+    names: tuple = ()
+    weight: float = 1.0
+
+    @property
+    def key(self) -> str:
+        return "+".join(str(n) for n in self.names)
+
+    def render(self) -> list[bytes]:
+        out, figs = [], []
+        try:
+            for fig in self.fn(*self.args, **self.kwargs):
+                figs.append(fig)
+                out.append(figure_png(fig, close=False))
+        finally:
+            import matplotlib.pyplot as plt
+
+            for fig in {id(f): f for f in figs}.values():
+                plt.close(fig)
+        return out
+
+
+@dataclass(frozen=True)
+class FigureSlot:
+    """The place of figure `index` of a FigureSeriesJob in the page."""
+
+    job: FigureSeriesJob
+    index: int
+
 
 _FORKED_JOBS: list[FigureJob] = []  # the jobs a forked worker reads (inherited, not pickled)
 
 
-def _render_forked(i: int) -> bytes:
-    return _FORKED_JOBS[i].png()
+def _render_forked(i: int):
+    return _FORKED_JOBS[i].render()
 
 
 def figure_workers(n_jobs: int) -> int:
-    """How many processes draw `n_jobs` figures: one per idle CPU available to this process, at most
-    one per job; 1 (draw here) in a worker process of a pool or campaign, where fork is unavailable,
-    or where fewer than two CPUs are idle (`_idle_cpus`, rounded): forked workers then only add their
-    own cost (measured, docs/metrics.md "Speed (issue 16)")."""
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cpus = os.cpu_count() or 1
+    """How many processes draw `n_jobs` figures: one per idle CPU of this process's share
+    (`cpu_share`: its affinity mask, capped by a campaign worker's thread share), at most one per job;
+    1 (draw here) in a worker process of a pool or campaign, where fork is unavailable, where the share
+    is one CPU, or where fewer than two of its CPUs are idle (`_idle_cpus`, rounded): forked workers
+    then only add their own cost (measured, docs/metrics.md "Speed (issue 16)")."""
+    ids, cpus = cpu_share()
     if (n_jobs < 2 or cpus < 2 or "fork" not in multiprocessing.get_all_start_methods()
             or multiprocessing.parent_process() is not None or multiprocessing.current_process().daemon):
         return 1
-    idle = _idle_cpus()
+    idle = _idle_cpus(cpu_ids=ids)
     workers = min(cpus, n_jobs) if idle is None else min(cpus, n_jobs, int(idle + 0.5))
     return workers if workers >= 2 else 1
 
 
-def render_pngs(jobs: Sequence[FigureJob], workers: int | None = None) -> list[bytes]:
-    """The PNG bytes of every job, in order (forked workers per `figure_workers`, else serially)."""
+def render_pngs(jobs: Sequence[FigureJob | FigureSeriesJob], workers: int | None = None) -> list:
+    """The PNG bytes of every job (a list of them for a FigureSeriesJob), in order (forked workers per
+    `figure_workers`, else serially)."""
     global _FORKED_JOBS
     workers = figure_workers(len(jobs)) if workers is None else workers
     if workers > 1:
@@ -152,7 +220,80 @@ def render_pngs(jobs: Sequence[FigureJob], workers: int | None = None) -> list[b
             pass
         finally:
             _FORKED_JOBS = []
-    return [job.png() for job in jobs]
+    return [job.render() for job in jobs]
+
+
+def _render_job(job):
+    return job.render()
+
+
+def _same(a: Any, b: Any) -> bool:
+    """The same figure inputs: arrays by identity (the very arrays, not equal copies), containers
+    element by element, anything else by ==."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return a is b
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return type(a) is type(b) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    try:
+        return bool(a == b)
+    except Exception:  # noqa: BLE001 - incomparable: not the same
+        return False
+
+
+class FigurePool:
+    """Forked workers that draw figures while this process goes on (issue 16): `submit` hands a job
+    to the next free worker at once (the job is pickled: the pool may be forked before its data
+    exist, e.g. at the start of the validate stage, so that the hazard-map figures, which need only
+    the maps, are drawn while the grading runs); `png` returns a job's bytes, waiting for its worker,
+    or draws it here if it was never submitted. A job submitted again under the same name with the
+    same inputs (`_same`) is not drawn twice. The bytes are those of `FigureJob.png` in this process
+    (the same code and state in a fork; tests/test_fast_paths.py). workers <= 1: no pool, every job
+    is drawn here when its bytes are asked for. A context manager: leaving it ends the workers."""
+
+    def __init__(self, workers: int):
+        self.workers = int(workers)
+        self._pool = None
+        self._submitted: dict[str, tuple[FigureJob, Any]] = {}
+        if self.workers > 1:
+            try:
+                self._pool = multiprocessing.get_context("fork").Pool(self.workers)
+            except OSError:  # no fork (resource limits): draw here
+                self.workers = 1
+
+    def _prior(self, job):
+        prior = self._submitted.get(job.key) if job.key is not None else None
+        if (prior is not None and type(prior[0]) is type(job) and prior[0].fn is job.fn
+                and _same((prior[0].args, prior[0].kwargs), (job.args, job.kwargs))):
+            return prior[1]
+        return None
+
+    def submit(self, job: FigureJob | FigureSeriesJob) -> None:
+        if self._pool is None or job.key is None or self._prior(job) is not None:
+            return
+        self._submitted[job.key] = (job, self._pool.apply_async(_render_job, (job,)))
+
+    def png(self, job: FigureJob | FigureSeriesJob):
+        """job.render()'s result: the PNG bytes (a list of them for a FigureSeriesJob)."""
+        prior = self._prior(job)
+        return prior.get() if prior is not None else job.render()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.close()
+            self._pool.join()
+            self._pool = None
+
+    def __enter__(self) -> "FigurePool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._pool is not None and exc[0] is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+        self.close()
 
 
 MARK_TEXT = {"pass": "✔ pass", "warn": "! warn", "fail": "✘ FAIL", "skip": "– skip"}
@@ -210,6 +351,7 @@ class HtmlReport:
     parts: list[str] = field(default_factory=list)
     pngs: dict[str, bytes] = field(default_factory=dict)
     views: int = 0  # interactive views: plotly.js is inlined when there is at least one
+    pool: FigurePool | None = field(default=None, repr=False)  # draws queued figures at once (FigurePool)
 
     def heading(self, text: str) -> None:
         self.parts.append(f"<h2>{html.escape(text)}</h2>")
@@ -282,15 +424,42 @@ class HtmlReport:
                    weight: float = 1.0, **kwargs: Any) -> None:
         """Queue a figure (drawn by `render_figures`) at this place of the page; `weight`: its relative
         drawing cost (scheduling only)."""
-        self.parts.append(FigureJob(fn, tuple(args), kwargs, caption, name, weight))
+        job = FigureJob(fn, tuple(args), kwargs, caption, name, weight)
+        self.parts.append(job)
+        if self.pool is not None:
+            self.pool.submit(job)
+
+    def figure_series(self, fn: Callable[..., Any], args: tuple = (), captions: Sequence[str] = (),
+                      names: Sequence[str] = (), weight: float = 1.0, **kwargs: Any) -> FigureSeriesJob:
+        """A FigureSeriesJob (fn yields one figure per name), drawn by `render_figures` (submitted to the
+        report's pool at once); place its figures with `figure_slot`."""
+        job = FigureSeriesJob(fn, tuple(args), kwargs, tuple(captions), tuple(names), weight)
+        if self.pool is not None:
+            self.pool.submit(job)
+        return job
+
+    def figure_slot(self, job: FigureSeriesJob, index: int) -> None:
+        """Figure `index` of `job` at this place of the page."""
+        self.parts.append(FigureSlot(job, index))
 
     def render_figures(self, workers: int | None = None) -> None:
-        """Draw the queued figures (see render_pngs) into their places."""
-        slots = [i for i, p in enumerate(self.parts) if isinstance(p, FigureJob)]
-        pngs = render_pngs([self.parts[i] for i in slots], workers)
-        for i, png in zip(slots, pngs):
-            job = self.parts[i]
-            self.parts[i] = self._figure_html(png, job.caption, job.name)
+        """Draw the queued figures into their places: from the report's pool (FigurePool) when it has
+        one, else render_pngs (forked workers per figure_workers, or here)."""
+        slots = [i for i, p in enumerate(self.parts) if isinstance(p, (FigureJob, FigureSlot))]
+        jobs: list = []
+        for i in slots:
+            job = self.parts[i].job if isinstance(self.parts[i], FigureSlot) else self.parts[i]
+            if not any(j is job for j in jobs):
+                jobs.append(job)
+        out = [self.pool.png(j) for j in jobs] if self.pool is not None else render_pngs(jobs, workers)
+        for i in slots:
+            p = self.parts[i]
+            job = p.job if isinstance(p, FigureSlot) else p
+            res = out[next(k for k, j in enumerate(jobs) if j is job)]
+            if isinstance(p, FigureSlot):
+                self.parts[i] = self._figure_html(res[p.index], job.captions[p.index], job.names[p.index])
+            else:
+                self.parts[i] = self._figure_html(res, job.caption, job.name)
 
     def render(self) -> str:
         self.render_figures()
