@@ -190,6 +190,7 @@ def limit_threads(threads: int | None, drjit: bool = True) -> dict[str, int]:
     not depend on it: the LIDAR kernels and the receiver noise are thread-count independent (tested) and
     Dr.Jit computes each ray on its own; docs/campaigns.md states the byte-for-byte check."""
     if not threads:
+        os.environ.pop(WORKER_THREADS_ENV, None)  # no share: not an earlier campaign's, in a long-lived worker
         return {}
     global _DRJIT_THREADS
     # the worker's share of the cores, for the parts of a case that start processes or threads of their

@@ -5,8 +5,9 @@ Only what releases the GIL gains: the hazard maps' kernels are numba `nogil` and
 numpy / LAPACK calls release it too. The count is the CPUs this process may use that are idle now
 (`hdtsim.core.cpus`, the measurement validation/'s forked figures use), at most one per job and at
 most the process's compute-thread cap: `numba.get_num_threads()`, which a campaign worker's
-`--threads-per-worker` (campaign.executor.limit_threads) sets, so each of two workers on two cores
-stays on its core. Fewer than two: the jobs run here, one after the other, as before. A job's result
+`--threads-per-worker` (campaign.executor.limit_threads) sets, and the worker's share of the cores
+(`core.cpus.cpu_share`: numba's count is per thread, so a cap set on another thread of a Dask worker
+does not reach the thread that runs the case), so each of two workers on two cores stays on its core. Fewer than two: the jobs run here, one after the other, as before. A job's result
 does not depend on the thread that runs it (no shared state; the same operations on the same data),
 so the products are the same either way.
 """
@@ -17,7 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
-from hdtsim.core.cpus import idle_cpus, usable_cpus
+from hdtsim.core.cpus import cpu_share, idle_cpus, usable_cpus
 
 
 def thread_cap() -> int:
@@ -30,10 +31,11 @@ def thread_cap() -> int:
 def thread_workers(n_jobs: int) -> int:
     """Threads for `n_jobs` independent jobs: min(jobs, usable CPUs, the thread cap, idle CPUs rounded);
     1 (run here) where that is under 2. Idle CPUs are measured only when the others allow 2 or more."""
-    n = min(int(n_jobs), usable_cpus(), thread_cap())
+    ids, share = cpu_share()  # the affinity mask, at most a campaign worker's share (HDTSIM_WORKER_THREADS)
+    n = min(int(n_jobs), usable_cpus(), share, thread_cap())
     if n < 2:
         return 1
-    idle = idle_cpus()
+    idle = idle_cpus(cpu_ids=ids)
     if idle is not None:
         n = min(n, int(idle + 0.5))
     return n if n >= 2 else 1

@@ -271,3 +271,36 @@ def test_figure_pool_draws_each_job_once_with_the_serial_bytes():
     with FigurePool(1) as pool:  # no workers: drawn here when asked for
         pool.submit(jobs[0])
         assert pool._submitted == {} and pool.png(jobs[0]) == serial[0]
+
+
+def _dies_in_a_worker(t):
+    """A figure that kills the process drawing it when that is a forked worker (an OOM kill, a crash)."""
+    import multiprocessing
+    import os
+
+    from hdtsim.validation.figures import trajectory_errors_figure
+
+    if multiprocessing.parent_process() is not None:
+        os._exit(3)
+    return trajectory_errors_figure({"x": {"t_s": t, "position_error_m": t + 0.01, "attitude_error_mrad": t}})
+
+
+def test_figure_pool_draws_here_when_a_worker_is_lost_or_a_job_cannot_be_sent(monkeypatch):
+    """A killed worker's job never answers from a multiprocessing.Pool: png waits POOL_ANSWER_S, stops
+    the pool and draws the figure here (before: the validate stage hung); a job that cannot be pickled
+    (a lambda) is drawn here, with the serial bytes, instead of failing only where CPUs were idle."""
+    pytest.importorskip("matplotlib")
+    from hdtsim.validation import html as H
+    from hdtsim.validation.figures import trajectory_errors_figure
+
+    monkeypatch.setattr(H, "POOL_ANSWER_S", 5.0)
+    t = np.linspace(0, 10, 50)
+    lost = H.FigureJob(_dies_in_a_worker, (t,), name="lost")
+    d = {"x": {"t_s": t, "position_error_m": t + 0.02, "attitude_error_mrad": t}}
+    unpicklable = H.FigureJob(lambda: trajectory_errors_figure(d), name="lambda")
+    with H.FigurePool(2) as pool:
+        pool.submit(unpicklable)
+        assert pool.png(unpicklable) == unpicklable.render()
+        pool.submit(lost)
+        assert pool.png(lost) == lost.render()  # here: drawn in this process, which is not a worker
+        assert pool._pool is None  # stopped: later figures are drawn here

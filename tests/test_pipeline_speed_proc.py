@@ -85,15 +85,19 @@ def test_lts_plane_fit_of_c_and_fortran_rows_are_the_same():
 # ------------------------------------------------------------------------------------ parallel.py
 def test_thread_workers_respects_the_cap_the_cpus_and_the_idle_cpus(monkeypatch):
     monkeypatch.setattr(par, "usable_cpus", lambda: 4)
+    monkeypatch.setattr(par, "cpu_share", lambda: ([0, 1, 2, 3], 4))
     monkeypatch.setattr(par, "thread_cap", lambda: 4)
-    monkeypatch.setattr(par, "idle_cpus", lambda: 3.7)
+    monkeypatch.setattr(par, "idle_cpus", lambda cpu_ids=None: 3.7)
     assert par.thread_workers(4) == 4 and par.thread_workers(3) == 3 and par.thread_workers(1) == 1
-    monkeypatch.setattr(par, "idle_cpus", lambda: 2.4)
+    monkeypatch.setattr(par, "idle_cpus", lambda cpu_ids=None: 2.4)
     assert par.thread_workers(4) == 2
-    monkeypatch.setattr(par, "idle_cpus", lambda: 1.3)  # one CPU idle: a second thread would only compete
+    monkeypatch.setattr(par, "idle_cpus", lambda cpu_ids=None: 1.3)  # one CPU idle: a second thread would only compete
     assert par.thread_workers(4) == 1
-    monkeypatch.setattr(par, "idle_cpus", lambda: None)  # not measurable: the CPUs and the cap decide
+    monkeypatch.setattr(par, "idle_cpus", lambda cpu_ids=None: None)  # not measurable: the CPUs and the cap decide
     assert par.thread_workers(4) == 4
+    monkeypatch.setattr(par, "cpu_share", lambda: ([0, 1, 2, 3], 1))  # a worker's share (HDTSIM_WORKER_THREADS=1)
+    assert par.thread_workers(4) == 1  # even where numba's count on this thread was not capped
+    monkeypatch.setattr(par, "cpu_share", lambda: ([0, 1, 2, 3], 4))
     monkeypatch.setattr(par, "thread_cap", lambda: 1)  # a campaign worker's --threads-per-worker 1
     assert par.thread_workers(4) == 1
 

@@ -179,6 +179,8 @@ class FigureSlot:
     index: int
 
 
+# seconds to wait for one figure from the pool (a figure takes < 1 s here; a lost worker never answers)
+POOL_ANSWER_S = 300.0
 _FORKED_JOBS: list[FigureJob] = []  # the jobs a forked worker reads (inherited, not pickled)
 
 
@@ -275,9 +277,28 @@ class FigurePool:
         self._submitted[job.key] = (job, self._pool.apply_async(_render_job, (job,)))
 
     def png(self, job: FigureJob | FigureSeriesJob):
-        """job.render()'s result: the PNG bytes (a list of them for a FigureSeriesJob)."""
+        """job.render()'s result: the PNG bytes (a list of them for a FigureSeriesJob). Drawn here
+        instead when the pool's answer fails: a job that could not be sent (not picklable), a figure
+        that raised (drawn here it raises the same error, as the serial path would), or no answer
+        within POOL_ANSWER_S (a worker lost: a multiprocessing.Pool never answers for a killed worker's
+        job, so the pool is stopped and every later figure is drawn here)."""
         prior = self._prior(job)
-        return prior.get() if prior is not None else job.render()
+        if prior is None:
+            return job.render()
+        try:
+            return prior.get(timeout=POOL_ANSWER_S)
+        except multiprocessing.TimeoutError:
+            self._stop()
+        except Exception:  # noqa: BLE001 -- drawn here: its own error, if any, is raised by render()
+            pass
+        return job.render()
+
+    def _stop(self) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = None
+        self._submitted.clear()
 
     def close(self) -> None:
         if self._pool is not None:
@@ -289,10 +310,8 @@ class FigurePool:
         return self
 
     def __exit__(self, *exc) -> None:
-        if self._pool is not None and exc[0] is not None:
-            self._pool.terminate()
-            self._pool.join()
-            self._pool = None
+        if exc[0] is not None:
+            self._stop()
         self.close()
 
 
