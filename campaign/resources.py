@@ -45,6 +45,7 @@ B_PER_IMU_NODE = 560
 B_PER_QFLEX_SAMPLE = 200  # of the six default accelerometers together (scaled by their number)
 B_PER_TRUTH_SAMPLE = 100
 B_PER_LDM_SAMPLE = 100
+B_PER_CAL_RADIANCE_PX = 8  # digicam calibration: a view's float32 radiance and its cache copy, per pixel
 B_PER_CAL_RAY = 80  # digicam calibration: one wavefront of W x H x n^2 rays (Dr.Jit + the float64 radiance)
 MAX_WAVEFRONT = 2**31  # Dr.Jit indexes a wavefront with 32-bit integers
 TRIANGLES_PER_MONUMENT = 64  # a 2 mm disc: two caps and a band
@@ -167,6 +168,10 @@ def estimate(sc, stages: list[str] | None = None) -> list[Estimate]:
             out.append(Estimate("digicam", f"calibration views of {rays:.3g} rays"
                                 + ("" if rays < MAX_WAVEFRONT else f" (more than the {MAX_WAVEFRONT:.3g} of one "
                                    "Dr.Jit wavefront)"), b, "digicam.calibration.samples_axis"))
+            # every view's noise-free radiance is held at once (float32) and copied once more when it is
+            # stored in the calibration cache (render/calibration.py, render/digicam_cache.py)
+            out.append(Estimate("digicam", f"{cal.n_views} calibration radiance images held",
+                                cal.n_views * px * B_PER_CAL_RADIANCE_PX, "digicam.calibration.n_views"))
     if "process" in stages:
         w, hz = sc.target.wall, sc.pipeline.hazards
         # the map covers the surveyed target plane (boards and hemispheres on the face) plus the margin

@@ -399,7 +399,11 @@ def test_resource_estimate_refuses_naming_the_field():
                       (["target.tessellation.tolerance_m=1e-6"], "target.tessellation.tolerance_m"),
                       (["pipeline.hazards.bin_m=0.001"], "pipeline.hazards.bin_m"),
                       (["digicam.calibration.samples_axis=16", "digicam.camera.width_px=8192",
-                        "digicam.camera.height_px=8192"], "digicam.calibration.samples_axis")]:
+                        "digicam.camera.height_px=8192"], "digicam.calibration.samples_axis"),
+                      # 100 views' radiance held at once: 100 x 8192^2 x 8 B = 50 GiB
+                      (["digicam.calibration.n_views=100", "digicam.calibration.samples_axis=1",
+                        "digicam.camera.width_px=8192", "digicam.camera.height_px=8192"],
+                       "digicam.calibration.n_views")]:
         with pytest.raises(ConfigError) as ei:
             check(load_scenario("small", sets), limit_bytes=8 * 2**30)
         assert fld in [p for p, _ in ei.value.errors], ei.value.errors
