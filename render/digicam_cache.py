@@ -11,7 +11,8 @@ so the recorded images are the same bytes as without the cache (test).
 
 `key` is the SHA-256 of every input: the camera model's values, the board and sampling fields of the
 calibration configuration, every view's pose (float64, exact), the Mitsuba and Dr.Jit versions, the
-variant, and RENDER_VERSION (bumped whenever render_board_radiance's output changes). An entry is
+variant, RENDER_VERSION (bumped whenever render_board_radiance's output changes) and the source of the
+modules that make it (_CODE_MODULES). An entry is
 the (views, H, W) float32 array as a .npy, zlib level 1 (16 hdt1b views: 22 MB -> 0.37 MB, 40 ms
 each way). At most MAX_ENTRIES files are kept (the least recently used are removed); an unreadable
 or mismatched entry is a miss and is rewritten.
@@ -45,6 +46,26 @@ def cache_dir() -> Path:
     return Path(os.environ.get("HDTSIM_CACHE") or Path.home() / ".cache" / "hdtsim") / SUBDIR
 
 
+# the modules whose code makes the radiance (the board's rays, the lens model, the render): their source
+# is part of the key, so an upgrade that changes them without a RENDER_VERSION bump misses, not reuses
+_CODE_MODULES = ("hdtsim.render.calibration", "hdtsim.render.camera_model", "hdtsim.render.digicam",
+                 "hdtsim.render.digicam_cache")
+_CODE_HASH: list[str] = []
+
+
+def _code_hash() -> str:
+    if not _CODE_HASH:
+        import hashlib
+        import importlib
+
+        h = hashlib.sha256()
+        for name in _CODE_MODULES:
+            src = getattr(importlib.import_module(name), "__file__", None)
+            h.update(name.encode() + (Path(src).read_bytes() if src else b""))
+        _CODE_HASH.append(h.hexdigest()[:16])
+    return _CODE_HASH[0]
+
+
 def radiance_key(cam, cal_cfg, views) -> str:
     """The content key of the radiance of `views` (render.calibration.BoardView) seen by `cam`."""
     import drjit as dr
@@ -55,7 +76,8 @@ def radiance_key(cam, cal_cfg, views) -> str:
     cam_values = [np.asarray(v, float).tolist() if isinstance(v, (tuple, list, np.ndarray)) else v
                   for v in dataclasses.astuple(cam)]
     return content_hash({
-        "format": FORMAT, "render_version": RENDER_VERSION, "mitsuba": mi.__version__, "drjit": dr.__version__,
+        "format": FORMAT, "render_version": RENDER_VERSION, "code": _code_hash(), "mitsuba": mi.__version__,
+        "drjit": dr.__version__,
         "variant": mi.variant(), "camera": cam_values,
         "board": {k: getattr(cal_cfg, k) for k in BOARD_FIELDS},
         "views": [[np.asarray(v.R_cam_board.as_quat(), float).tolist(), np.asarray(v.t_cam_board_m, float).tolist()]
