@@ -7,18 +7,19 @@ so a bad override fails like a bad file: with its dotted path and the reason.
 from __future__ import annotations
 
 import functools
+import math
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Iterable
 
 import yaml
-from pydantic import Field, ValidationError, model_validator
+from pydantic import BaseModel, Field, ValidationError, model_validator
 
 from hdtsim.core.config import (MAX_NAME_LEN, ConfigError, FieldError, Seed, StrictModel, Text, content_hash,
                                  format_validation_error)
 from hdtsim.campaign.design_config import DesignConfig
 from hdtsim.core.yamlio import YamlError, load_yaml
-from hdtsim.lidarsim.config import LidarConfig
+from hdtsim.lidarsim.config import BeamConfig, LidarConfig, WaveformConfig
 from hdtsim.pipeline.config import PipelineConfig
 from hdtsim.render.config import DigicamConfig
 from hdtsim.sled.config import InstrumentsConfig, SledConfig
@@ -38,6 +39,48 @@ class Scenario(StrictModel):
     pipeline: PipelineConfig = PipelineConfig()
     validation: ValidationConfig = ValidationConfig()
     design: DesignConfig = DesignConfig()  # the design check's requirements (hdtsim design)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _registration_knows_its_lidar(cls, data: Any) -> Any:
+        """The registration's footprint model (pipeline.lidar_nav.registration, issue 18) describes the
+        scenario's own LIDAR, as the flight software knows its instrument's datasheet: where the scenario
+        does not set its beam_divergence_mrad, pulse_fwhm_ns, cfd_fraction or footprint, they are
+        lidar.beam.divergence_mrad, lidar.waveform.pulse_fwhm_ns and cfd_fraction, and footprint "none"
+        for a receiver not timed by a constant-fraction discriminator (lidar.waveform.timing; the model is
+        the CFD's). Values the scenario sets are kept (a mismatched model is a legitimate experiment); a
+        pipeline section given as a built PipelineConfig is kept whole. The defaults agree: hdt1b and
+        small resolve to the same values as before."""
+        if not isinstance(data, dict) or isinstance(data.get("pipeline"), BaseModel):
+            return data
+
+        def at(obj: Any, *path: str) -> Any:
+            for k in path:
+                obj = obj.get(k) if isinstance(obj, dict) else getattr(obj, k, None)
+                if obj is None:
+                    return None
+            return obj
+
+        lidar = data.get("lidar")
+        wave = WaveformConfig.model_fields
+        derived = {"beam_divergence_mrad": (at(lidar, "beam", "divergence_mrad"),
+                                            BeamConfig.model_fields["divergence_mrad"].default),
+                   "pulse_fwhm_ns": (at(lidar, "waveform", "pulse_fwhm_ns"), wave["pulse_fwhm_ns"].default),
+                   "cfd_fraction": (at(lidar, "waveform", "cfd_fraction"), wave["cfd_fraction"].default)}
+        pipe = data.get("pipeline")
+        nav = at(pipe, "lidar_nav")
+        reg = at(nav, "registration")
+        if not all(isinstance(x, (dict, type(None))) for x in (pipe, nav, reg)):
+            return data  # not mappings: the schema's own error names them
+        reg = dict(reg or {})
+        for key, (value, default) in derived.items():
+            v = default if value is None else value
+            if key not in reg and isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+                reg[key] = float(v)
+        timing = at(lidar, "waveform", "timing") or wave["timing"].default
+        if "footprint" not in reg and timing != "cfd":
+            reg["footprint"] = "none"
+        return {**data, "pipeline": {**(pipe or {}), "lidar_nav": {**(nav or {}), "registration": reg}}}
 
     @model_validator(mode="after")
     def _sled_fits_the_track(self) -> "Scenario":
