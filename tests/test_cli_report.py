@@ -65,6 +65,11 @@ def test_validate_prints_the_same_verdict(small_run_dir):
     c = m["verdicts"]["counts"]
     assert r.stdout.splitlines()[0] == (f"verdict: {m['verdicts']['overall'].upper()} ({c['pass']} passed, "
                                         f"{c['warn']} warned, {c['fail']} failed, {c['skip']} skipped)")
+    # a re-validated run lists the stages recorded in it, not the command that made it (["run"])
+    html = (small_run_dir / "validation/report.html").read_text()
+    man = json.loads((small_run_dir / "manifest.json").read_text())
+    assert "run" in man["stages"] and "stages run," not in html
+    assert "stages " + ", ".join(s for s in man["stage_io"] if s != "validate") + ", validate;" in html
 
 
 def test_figures_drawn_while_grading_give_the_one_process_files(small_run_dir, tmp_path, monkeypatch):

@@ -100,9 +100,13 @@ def _grade_and_report(run: RunDir, scenario, manifest, timings, ext, hz, maps, p
     val.metrics["verdicts"] = metrics["verdicts"]
     run.validation.mkdir(parents=True, exist_ok=True)
     write_json_atomic(run.validation / "metrics.json", metrics)
-    stages = list(manifest.get("stages", [])) or list(timings)
+    # the stages recorded in the run directory (stage_io: one entry per stage whatever command ran it;
+    # the manifest's "stages" are the commands, e.g. ["run"] after `hdtsim run`), else those timed
+    recorded = manifest.get("stage_io")
+    stages = list(recorded) if isinstance(recorded, dict) and recorded else list(timings)
+    stages = [s for s in stages if "." not in s and s != "validate"]
     rep = build_report(val, {**manifest, "config": scenario.to_dict(), "seed": scenario.seed, "timings_s": timings,
-                             "stages": [s for s in stages if "." not in s] + ["validate"],
+                             "stages": stages + ["validate"],
                              "versions": manifest.get("versions") or package_versions()}, pool=pool)
     write_text_atomic(run.validation / "report.html", rep.render())
     for name, png in rep.pngs.items():
