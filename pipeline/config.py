@@ -260,6 +260,15 @@ class RegistrationConfig(StrictModel):
     beam_divergence_mrad: Annotated[float, Field(ge=0, le=100)] = 2.0  # full 1/e² angle (LRI: 2 mrad); 0: a pencil beam, no bias
     pulse_fwhm_ns: Annotated[float, Field(gt=0, le=1000)] = 5.0  # the transmitted pulse (Gaussian), FWHM
     cfd_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.5  # the receiver's constant-fraction discriminator
+    # the footprint model's own uncertainty in each pair's variance (docs/pipeline.md, "The returns'
+    # beam-footprint bias"): k = footprint_model_error, the closed form's relative error (2/3: it
+    # over-predicts domes by up to 3x, so its error is up to 1 - 1/3 of the prediction; within 3 % on
+    # planar faces); "common": k² (b_p − b_q)², one relative error for both points of a pair (the same
+    # surface at the same incidence, seen from two ranges: a pair whose offsets are equal is unbiased
+    # whatever the model's error); "independent": k² (b_p² + b_q²), each point's its own (k = 1: the
+    # registration of the first footprint fix, kept to measure against)
+    footprint_model_error: Annotated[float, Field(ge=0, le=10)] = 0.67
+    footprint_error_form: Literal["common", "independent"] = "common"
 
     @model_validator(mode="after")
     def _check(self) -> "RegistrationConfig":

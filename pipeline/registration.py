@@ -173,6 +173,20 @@ def footprint_bias_m(range_m: np.ndarray, cos_incidence: np.ndarray, cfg: Regist
     return (np.sqrt(s * s + sb * sb) - s) * np.sqrt(-2.0 * np.log(cfg.cfd_fraction))
 
 
+def footprint_variance_m2(net_m: np.ndarray, sum_sq_m2: np.ndarray, cfg: RegistrationConfig) -> np.ndarray:
+    """The footprint model's contribution to each pair's residual variance (m²), from the pair's net
+    predicted offset `net_m` = b_p − b_q and the sum of squares of its two offsets `sum_sq_m2` = b_p² + b_q²
+    (b = Δr (n·u), the offset of a point along the pair's normal): with k = `footprint_model_error`, the
+    closed form's relative error, k² (b_p − b_q)² when that error is common to both points of the pair
+    (`footprint_error_form: common`: the same surface seen at the same incidence from two ranges) and
+    k² (b_p² + b_q²) when each point's is independent (`independent`; k = 1 is the model before issue
+    18's follow-up). docs/pipeline.md derives both."""
+    k2 = cfg.footprint_model_error ** 2
+    if cfg.footprint_error_form == "common":
+        return k2 * np.asarray(net_m, float) ** 2
+    return k2 * np.asarray(sum_sq_m2, float)
+
+
 def model_target(points_m: np.ndarray, normals: np.ndarray) -> Target:
     """A target with known normals (a surveyed model): every point a surface point."""
     P = np.ascontiguousarray(points_m, float)
@@ -250,7 +264,7 @@ def register(source_m: np.ndarray, target: Target, cfg: RegistrationConfig,
                 v += bq * bq
             if cfg.footprint == "correct":
                 r_all[ok] -= b
-            var_fp[ok] = v
+            var_fp[ok] = footprint_variance_m2(b, v, cfg)
         ok &= np.abs(r_all) <= gate
         n_pairs = int(ok.sum())
         if n_pairs < cfg.min_pairs:

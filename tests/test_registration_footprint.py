@@ -160,3 +160,41 @@ def test_registration_of_frames_at_two_ranges_is_unbiased_with_the_footprint_mod
     # the model acts only where it is told each point's sensor origin: without them, the old registration
     same = register(F, make_target(M, cfg), cfg)
     np.testing.assert_array_equal(same.delta, register(F, make_target(M, none), none).delta)
+
+
+def test_footprint_variance_of_a_pair_is_the_model_error_of_its_net_offset():
+    """The footprint model's uncertainty enters a pair's variance as k² (b_p − b_q)² (`common`: one relative
+    error k of the closed form for both points of the pair) or k² (b_p² + b_q²) (`independent`); the
+    prediction's own size (k = 1, independent) was the first fix's weight. Analytic values."""
+    from hdtsim.pipeline.registration import footprint_variance_m2
+    bp, bq = np.array([0.06, 0.02, 0.05]), np.array([0.022, 0.02, 0.0])
+    common = RegistrationConfig()
+    assert common.footprint_error_form == "common" and common.footprint_model_error == pytest.approx(0.67)
+    np.testing.assert_allclose(footprint_variance_m2(bp - bq, bp ** 2 + bq ** 2, common), 0.67 ** 2 * (bp - bq) ** 2, rtol=1e-12)
+    assert footprint_variance_m2(bp - bq, bp ** 2 + bq ** 2, common)[1] == 0.0  # equal offsets: no model error
+    indep = RegistrationConfig(footprint_model_error=1.0, footprint_error_form="independent")
+    np.testing.assert_allclose(footprint_variance_m2(bp - bq, bp ** 2 + bq ** 2, indep), bp ** 2 + bq ** 2, rtol=1e-12)
+    zero = RegistrationConfig(footprint_model_error=0.0, footprint_error_form="independent")
+    assert not footprint_variance_m2(bp - bq, bp ** 2 + bq ** 2, zero).any()
+
+
+def test_frames_at_the_same_range_keep_their_grazing_information(frames):
+    """Two CFD frames of the sawtooth wall from the same range (250 m; the second raster from 5 cm higher,
+    so its pulses hit other points): every return on a facet is biased alike, so each pair's residual is
+    unbiased whatever the closed form's error, and the facets' lateral information is that of the range
+    noise alone. The `common` form keeps it (the information on x within 10 % of the registration without
+    the model) and the lateral correction within the ±6 mm sampling floor; the `independent` form with
+    k = 1 (the first fix) takes each facet pair as uncertain by its whole bias and loses most of it —
+    issue 18's follow-up: the grazing pairs that observed the far frames' lateral and vertical position."""
+    (M, _, M_org), _ = frames
+    F, _, F_org = cfd_frame([0.0, 1.35, Z0 - 250.0], 90, 40, (np.radians(7.0), np.radians(3.0)))
+    none = RegistrationConfig(footprint="none")
+    ref = register(F, make_target(M, none, origins_m=M_org), none, F_org)
+    common = RegistrationConfig()
+    reg = register(F, make_target(M, common, origins_m=M_org), common, F_org)
+    indep = RegistrationConfig(footprint_model_error=1.0, footprint_error_form="independent")
+    old = register(F, make_target(M, indep, origins_m=M_org), indep, F_org)
+    assert ref.converged and reg.converged and old.converged
+    assert reg.information[0, 0] > 0.9 * ref.information[0, 0], (reg.information[0, 0], ref.information[0, 0])
+    assert old.information[0, 0] < 0.5 * ref.information[0, 0], (old.information[0, 0], ref.information[0, 0])
+    assert abs(reg.delta[0]) < 0.006, reg.delta
