@@ -9,6 +9,7 @@ y up, z along track), attitude RMS, frames fed.
     python benchmarks/lidar_nav_budget.py RUN NF --imu-sources         # which IMU error dominates
     python benchmarks/lidar_nav_budget.py RUN NF --registration-error  # ICP's own error per frame
     python benchmarks/lidar_nav_budget.py RUN NF --footprint-diagnosis [NF2 ...]  # why (noise-free runs)
+    python benchmarks/lidar_nav_budget.py RUN NF --footprint-pair-error [NF2 ...] # the model's error per pair
 
 RUN: an hdt1b run (`hdtsim run hdt1b --seed 1 --stages target,simulate,scan --out RUN`); NF: the same seed
 with the IMU errors and LIDAR noise off (`... --set instruments.imu.errors_on=false --set lidar.noise=false
@@ -79,6 +80,17 @@ VARIANTS = [
      {"lidar_nav.registration.footprint": "variance"}),
     ("all, footprint model off", dict(imu="meas", lidar="meas"), {"lidar_nav.registration.footprint": "none"}),
     ("all, footprint as variance only", dict(imu="meas", lidar="meas"), {"lidar_nav.registration.footprint": "variance"}),
+    # the footprint model's own uncertainty in a pair's variance (docs/pipeline.md; the default: each
+    # point's prediction², k = 1, independent): the correction taken as exact (k = 0), and one relative
+    # error common to both points of a pair, k = 0.67 (the domes' stated over-prediction of up to 3x)
+    ("a, footprint corrected, no variance (k = 0)", dict(imu="exact", lidar="nf", start="exact", align="exact"),
+     {"lidar_nav.registration.footprint_model_error": 0.0}),
+    ("all, footprint corrected, no variance (k = 0)", dict(imu="meas", lidar="meas"),
+     {"lidar_nav.registration.footprint_model_error": 0.0}),
+    ("a, footprint error common to a pair (k = 0.67)", dict(imu="exact", lidar="nf", start="exact", align="exact"),
+     {"lidar_nav.registration.footprint_error_form": "common", "lidar_nav.registration.footprint_model_error": 0.67}),
+    ("all, footprint error common to a pair (k = 0.67)", dict(imu="meas", lidar="meas"),
+     {"lidar_nav.registration.footprint_error_form": "common", "lidar_nav.registration.footprint_model_error": 0.67}),
 ]
 
 
@@ -261,6 +273,72 @@ def footprint_diagnosis(roots: list[str]) -> None:
         print(f"| {label} | {np.mean(v):+.2f} | {np.sqrt(np.mean(np.square(v))):.2f} |")
 
 
+def footprint_pair_error(roots: list[str]) -> None:
+    """How large is the footprint model's error in a pair's corrected residual? On noise-free runs, each
+    frame's returns placed exactly and paired as the registration pairs them (nearest return of the
+    `map_frames` exact predecessors within max_correspondence_m, planar map point, |residual| < 0.3 m);
+    per pair the measured offsets along the pair's normal (return minus the pulse's exact boresight point,
+    truth/lidar_truth.parquet) m_p, m_q against the closed form's b_p, b_q (incidence from the frame's own
+    normals, as `register`); the corrected residual's error e = (m_p - m_q) - (b_p - b_q) compared with
+    the two variance forms' σ: |b_p - b_q| (common) and √(b_p² + b_q²) (independent), pairs with offsets
+    > 1 cm, mixed returns (|m| > 0.3 m: the echo from another surface than the boresight's) left out."""
+    from hdtsim.core.lidar_schema import LIDAR_FILE, LIDAR_SCHEMA, LIDAR_TRUTH_FILE, LIDAR_TRUTH_SCHEMA
+    from hdtsim.core.schemas import read_table
+    from hdtsim.pipeline.lidar_nav import frame_slices
+    from hdtsim.pipeline.registration import estimate_normals, footprint_bias_m, make_target
+    cfg = PipelineConfig().lidar_nav
+    rc = cfg.registration
+    rows = []
+    for root in roots:
+        X = load(root)
+        L = read_table(X.run.root / LIDAR_FILE, LIDAR_SCHEMA)
+        T = read_table(X.run.root / LIDAR_TRUTH_FILE, LIDAR_TRUTH_SCHEMA)
+        k = np.searchsorted(T["pulse"], L["pulse"])
+        T_bl = X.align_exact.poses["lidar"]
+        t = L["t_s"]
+        Pl = np.column_stack([L["x_l_m"], L["y_l_m"], L["z_l_m"]])
+        Rb, pb = X.exact.rotation_at(t), X.exact.position_at(t)
+        ret = Rb.apply(T_bl.apply(Pl)) + pb
+        org = Rb.apply(np.tile(T_bl.translation_m, (len(t), 1))) + pb
+        with np.errstate(invalid="ignore"):
+            exact = Rb.apply(T_bl.apply(Pl / np.linalg.norm(Pl, axis=1, keepdims=True) * T["hit_range_m"][k][:, None])) + pb
+        ok = np.all(np.isfinite(exact), axis=1)
+        fr = [i[ok[i]] for _, i in frame_slices(t, L["frame"]) if len(i) >= cfg.min_returns]
+        for j in range(1, len(fr)):
+            m = np.concatenate(fr[max(0, j - cfg.map_frames):j])
+            tg = make_target(ret[m], rc, origins_m=org[m])
+            d, q = tg.tree.query(ret[fr[j]], k=1, distance_upper_bound=rc.max_correspondence_m)
+            g = np.isfinite(d)
+            g[g] &= tg.planarity[q[g]] >= rc.planarity_min
+            p_i, q_i, n = fr[j][g], m[q[g]], tg.normals[q[g]]
+            n_inc = estimate_normals(ret[fr[j]], rc.normal_neighbours)[0][g]
+            sel = np.abs(np.einsum("ij,ij->i", n, ret[p_i] - ret[q_i])) < 0.3
+            p_i, q_i, n, n_inc = p_i[sel], q_i[sel], n[sel], n_inc[sel]
+            b, meas, rng = [], [], []
+            for i in (p_i, q_i):
+                u = ret[i] - org[i]
+                r = np.linalg.norm(u, axis=1)
+                u /= r[:, None]
+                b.append(-footprint_bias_m(r, np.einsum("ij,ij->i", n_inc, u), rc) * np.einsum("ij,ij->i", n, u))
+                meas.append(np.einsum("ij,ij->i", n, ret[i] - exact[i]))
+                rng.append(r)
+            rows.append(np.column_stack([0.5 * (rng[0] + rng[1]), b[0], b[1], meas[0], meas[1]]))
+    R, bp, bq, mp, mq = np.vstack(rows).T
+    e = (mp - mq) - (bp - bq)
+    use = (np.hypot(bp, bq) > 0.01) & (np.abs(mp) < 0.3) & (np.abs(mq) < 0.3)
+    print(f"| pairs with predicted offsets > 1 cm ({len(roots)} run(s)) | n | RMS b_p / b_q (mm) | RMS predicted / measured net (mm) | "
+          f"median abs(e) / abs(b_p - b_q) | median abs(e) / √(b_p² + b_q²) | correlation of the two points' errors |")
+    print("|---|---|---|---|---|---|---|")
+    for label, s in (("all", use), ("range < 150 m", use & (R < 150)), ("150–300 m", use & (R >= 150) & (R < 300)),
+                     ("> 300 m", use & (R >= 300))):
+        if s.sum() < 10:
+            continue
+        rms = lambda x: 1e3 * float(np.sqrt(np.mean(x[s] ** 2)))  # noqa: E731
+        print(f"| {label} | {int(s.sum())} | {rms(bp):.1f} / {rms(bq):.1f} | {rms(bp - bq):.1f} / {rms(mp - mq):.1f} | "
+              f"{np.median(np.abs(e[s]) / np.maximum(np.abs(bp - bq)[s], 1e-9)):.2f} | {np.median(np.abs(e[s]) / np.hypot(bp, bq)[s]):.2f} | "
+              f"{np.corrcoef((mp - bp)[s], (mq - bq)[s])[0, 1]:.2f} |")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run")
@@ -272,7 +350,12 @@ def main(argv=None) -> int:
                     help="only the registration's own error per frame (exact deskew, exact map; RUN's and NF's LIDAR)")
     ap.add_argument("--footprint-diagnosis", nargs="*", default=None, metavar="NF2",
                     help="only the footprint experiments on NF (and these further noise-free runs)")
+    ap.add_argument("--footprint-pair-error", nargs="*", default=None, metavar="NF2",
+                    help="only the footprint model's error per pair on NF (and these further noise-free runs)")
     a = ap.parse_args(argv)
+    if a.footprint_pair_error is not None:
+        footprint_pair_error([a.nf, *a.footprint_pair_error])
+        return 0
     if a.footprint_diagnosis is not None:
         footprint_diagnosis([a.nf, *a.footprint_diagnosis])
         return 0

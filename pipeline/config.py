@@ -260,15 +260,16 @@ class RegistrationConfig(StrictModel):
     beam_divergence_mrad: Annotated[float, Field(ge=0, le=100)] = 2.0  # full 1/e² angle (LRI: 2 mrad); 0: a pencil beam, no bias
     pulse_fwhm_ns: Annotated[float, Field(gt=0, le=1000)] = 5.0  # the transmitted pulse (Gaussian), FWHM
     cfd_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.5  # the receiver's constant-fraction discriminator
-    # the footprint model's own uncertainty in each pair's variance (docs/pipeline.md, "The returns'
-    # beam-footprint bias"): k = footprint_model_error, the closed form's relative error (2/3: it
-    # over-predicts domes by up to 3x, so its error is up to 1 - 1/3 of the prediction; within 3 % on
-    # planar faces); "common": k² (b_p − b_q)², one relative error for both points of a pair (the same
-    # surface at the same incidence, seen from two ranges: a pair whose offsets are equal is unbiased
-    # whatever the model's error); "independent": k² (b_p² + b_q²), each point's its own (k = 1: the
-    # registration of the first footprint fix, kept to measure against)
-    footprint_model_error: Annotated[float, Field(ge=0, le=10)] = 0.67
-    footprint_error_form: Literal["common", "independent"] = "common"
+    # the footprint model's own uncertainty in each pair's variance (docs/pipeline.md, "The footprint
+    # model's own uncertainty"): k = footprint_model_error, the closed form's relative error;
+    # "independent": k² (b_p² + b_q²), each point's prediction error its own; "common": k² (b_p − b_q)²,
+    # one relative error for both points of a pair (the same surface at the same incidence from two
+    # ranges). Default k = 1, independent (the prediction's own size, as the first fix): measured against
+    # the simulator's exact boresight points on hdt1b, the corrected residual's error has a median of
+    # 0.75 √(b_p² + b_q²) but 1.8 |b_p − b_q| (the common form with the domes' stated k = 0.67 would
+    # under-state it 2.7x; benchmarks/lidar_nav_budget.py --footprint-pair-error)
+    footprint_model_error: Annotated[float, Field(ge=0, le=10)] = 1.0
+    footprint_error_form: Literal["independent", "common"] = "independent"
 
     @model_validator(mode="after")
     def _check(self) -> "RegistrationConfig":

@@ -27,10 +27,18 @@ beam the footprint's range spread is σ_b = R tan α θ/4 (θ the full 1/e² div
 fraction f times it early by Δr = (√(s² + σ_b²) − s)·√(−2 ln f) (docs/lidar.md, "Beam-filling targets").
 The point then lies Δr |n·u| off the surface along its normal (u the beam direction), toward the
 sensor. With each point's sensor origin given (source: `source_origins_m`; target: `make_target(...,
-origins_m=)`), every pair's residual is corrected by the predicted offset of both its points, and the
-prediction² is added to the pair's variance (`footprint: correct`; `variance`: the variance only); the
-incidence is taken from the source's own PCA normals. Only between two measured clouds: a target
-without origins (a surveyed model) leaves the registration as it was. On
+origins_m=)`), every pair's residual is corrected by the predicted offsets b = −Δr (n·u) of both its
+points (`footprint: correct`; `variance`: the variance only); the incidence is taken from the source's
+own PCA normals. The model's own error enters the pair's variance (`footprint_variance_m2`) as
+k² (b_p² + b_q²) (`footprint_error_form: independent`, k = `footprint_model_error` = 1: the prediction's
+own size, the default) or k² (b_p − b_q)² (`common`: one relative error for both points of a pair, the
+same surface at an incidence taken from one normal, so that a pair whose offsets are equal — far out
+the frame and its map frames differ by only 13-40 % in range on hdt1b — keeps its weight). Measured
+against the simulator's exact boresight points (docs/pipeline.md, "The footprint model's own
+uncertainty"), the corrected residual's error is of the size of the individual offsets (median
+0.75 √(b_p² + b_q²)) and not of their difference (median 1.8 |b_p − b_q|), so the independent form
+stays the default (on 10 hdt1b seeds the forms' mean window errors agree to 2 mm). Only between two
+measured clouds: a target without origins (a surveyed model) leaves the registration as it was. On
 hdt1b the uncorrected offsets are what biased the registration laterally: the grazing surfaces that
 carry the lateral information (the van gaps' side faces, the hemisphere flanks) are all seen from the
 track side, and their offset grows with the range (docs/pipeline.md).

@@ -165,11 +165,10 @@ def test_registration_of_frames_at_two_ranges_is_unbiased_with_the_footprint_mod
 def test_footprint_variance_of_a_pair_is_the_model_error_of_its_net_offset():
     """The footprint model's uncertainty enters a pair's variance as k² (b_p − b_q)² (`common`: one relative
     error k of the closed form for both points of the pair) or k² (b_p² + b_q²) (`independent`); the
-    prediction's own size (k = 1, independent) was the first fix's weight. Analytic values."""
+    prediction's own size (k = 1, independent) is the default (the first fix's weight). Analytic values."""
     from hdtsim.pipeline.registration import footprint_variance_m2
     bp, bq = np.array([0.06, 0.02, 0.05]), np.array([0.022, 0.02, 0.0])
-    common = RegistrationConfig()
-    assert common.footprint_error_form == "common" and common.footprint_model_error == pytest.approx(0.67)
+    common = RegistrationConfig(footprint_model_error=0.67, footprint_error_form="common")
     np.testing.assert_allclose(footprint_variance_m2(bp - bq, bp ** 2 + bq ** 2, common), 0.67 ** 2 * (bp - bq) ** 2, rtol=1e-12)
     assert footprint_variance_m2(bp - bq, bp ** 2 + bq ** 2, common)[1] == 0.0  # equal offsets: no model error
     indep = RegistrationConfig(footprint_model_error=1.0, footprint_error_form="independent")
@@ -185,14 +184,17 @@ def test_frames_at_the_same_range_keep_their_grazing_information(frames):
     noise alone. The `common` form keeps it (the information on x within 10 % of the registration without
     the model) and the lateral correction within the ±6 mm sampling floor; the `independent` form with
     k = 1 (the first fix) takes each facet pair as uncertain by its whole bias and loses most of it —
-    issue 18's follow-up: the grazing pairs that observed the far frames' lateral and vertical position."""
+    issue 18's follow-up: the grazing pairs that observed the far frames' lateral and vertical position.
+    (On hdt1b's domes and edges the model's error is not common to a pair's points — docs/pipeline.md —
+    so `independent` stays the default; this is the limit where `common` is exact.)"""
     (M, _, M_org), _ = frames
     F, _, F_org = cfd_frame([0.0, 1.35, Z0 - 250.0], 90, 40, (np.radians(7.0), np.radians(3.0)))
     none = RegistrationConfig(footprint="none")
     ref = register(F, make_target(M, none, origins_m=M_org), none, F_org)
-    common = RegistrationConfig()
+    common = RegistrationConfig(footprint_model_error=0.67, footprint_error_form="common")
     reg = register(F, make_target(M, common, origins_m=M_org), common, F_org)
-    indep = RegistrationConfig(footprint_model_error=1.0, footprint_error_form="independent")
+    indep = RegistrationConfig()  # the default: independent, k = 1
+    assert indep.footprint_error_form == "independent" and indep.footprint_model_error == 1.0
     old = register(F, make_target(M, indep, origins_m=M_org), indep, F_org)
     assert ref.converged and reg.converged and old.converged
     assert reg.information[0, 0] > 0.9 * ref.information[0, 0], (reg.information[0, 0], ref.information[0, 0])
