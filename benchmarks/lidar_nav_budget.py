@@ -285,6 +285,8 @@ def footprint_pair_error(roots: list[str]) -> None:
     from hdtsim.core.lidar_schema import LIDAR_FILE, LIDAR_SCHEMA, LIDAR_TRUTH_FILE, LIDAR_TRUTH_SCHEMA
     from hdtsim.core.schemas import read_table
     from hdtsim.pipeline.lidar_nav import frame_slices
+    from scipy.spatial import cKDTree
+
     from hdtsim.pipeline.registration import estimate_normals, footprint_bias_m, make_target
     cfg = PipelineConfig().lidar_nav
     rc = cfg.registration
@@ -312,8 +314,15 @@ def footprint_pair_error(roots: list[str]) -> None:
             g[g] &= tg.planarity[q[g]] >= rc.planarity_min
             p_i, q_i, n = fr[j][g], m[q[g]], tg.normals[q[g]]
             n_inc = estimate_normals(ret[fr[j]], rc.normal_neighbours)[0][g]
+            # the frame's surface variation λ_min / (λ_1 + λ_2 + λ_3) at p (Pauly, Gross & Kobbelt, "Efficient
+            # simplification of point-sampled surfaces", IEEE Vis 2002: a curvature estimate; 0 on a plane)
+            S = ret[fr[j]]
+            _, nbr = cKDTree(S).query(S, k=rc.normal_neighbours)
+            dev = S[nbr] - S[nbr].mean(axis=1, keepdims=True)
+            ev = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", dev, dev))
+            sv = (ev[:, 0] / np.maximum(ev.sum(axis=1), 1e-30))[g]
             sel = np.abs(np.einsum("ij,ij->i", n, ret[p_i] - ret[q_i])) < 0.3
-            p_i, q_i, n, n_inc = p_i[sel], q_i[sel], n[sel], n_inc[sel]
+            p_i, q_i, n, n_inc, sv = p_i[sel], q_i[sel], n[sel], n_inc[sel], sv[sel]
             b, meas, rng = [], [], []
             for i in (p_i, q_i):
                 u = ret[i] - org[i]
@@ -322,15 +331,17 @@ def footprint_pair_error(roots: list[str]) -> None:
                 b.append(-footprint_bias_m(r, np.einsum("ij,ij->i", n_inc, u), rc) * np.einsum("ij,ij->i", n, u))
                 meas.append(np.einsum("ij,ij->i", n, ret[i] - exact[i]))
                 rng.append(r)
-            rows.append(np.column_stack([0.5 * (rng[0] + rng[1]), b[0], b[1], meas[0], meas[1]]))
-    R, bp, bq, mp, mq = np.vstack(rows).T
+            rows.append(np.column_stack([0.5 * (rng[0] + rng[1]), b[0], b[1], meas[0], meas[1], sv]))
+    R, bp, bq, mp, mq, sv = np.vstack(rows).T
     e = (mp - mq) - (bp - bq)
     use = (np.hypot(bp, bq) > 0.01) & (np.abs(mp) < 0.3) & (np.abs(mq) < 0.3)
     print(f"| pairs with predicted offsets > 1 cm ({len(roots)} run(s)) | n | RMS b_p / b_q (mm) | RMS predicted / measured net (mm) | "
           f"median abs(e) / abs(b_p - b_q) | median abs(e) / √(b_p² + b_q²) | correlation of the two points' errors |")
     print("|---|---|---|---|---|---|---|")
     for label, s in (("all", use), ("range < 150 m", use & (R < 150)), ("150–300 m", use & (R >= 150) & (R < 300)),
-                     ("> 300 m", use & (R >= 300))):
+                     ("> 300 m", use & (R >= 300)), ("planar at p (surface variation < 0.002)", use & (sv < 0.002)),
+                     ("surface variation 0.002–0.03", use & (sv >= 0.002) & (sv < 0.03)),
+                     ("curved or edge at p (surface variation ≥ 0.03)", use & (sv >= 0.03))):
         if s.sum() < 10:
             continue
         rms = lambda x: 1e3 * float(np.sqrt(np.mean(x[s] ** 2)))  # noqa: E731
