@@ -187,8 +187,8 @@ def footprint_variance_m2(net_m: np.ndarray, sum_sq_m2: np.ndarray, cfg: Registr
     (b = Δr (n·u), the offset of a point along the pair's normal): with k = `footprint_model_error`, the
     closed form's relative error, k² (b_p − b_q)² when that error is common to both points of the pair
     (`footprint_error_form: common`: the same surface seen at the same incidence from two ranges) and
-    k² (b_p² + b_q²) when each point's is independent (`independent`; k = 1 is the model before issue
-    18's follow-up). docs/pipeline.md derives both."""
+    k² (b_p² + b_q²) when each point's is independent (`independent` with k = 1: the default, the first
+    fix's weight). docs/pipeline.md derives both and measures which one the model's error follows."""
     k2 = cfg.footprint_model_error ** 2
     if cfg.footprint_error_form == "common":
         return k2 * np.asarray(net_m, float) ** 2
