@@ -223,6 +223,29 @@ def registration_error(R) -> None:
                   f"{' / '.join(f'{1e3 * v:.2f}' for v in reg.delta[3:])} | {float(np.mean(nz2)) if len(nz2) else float('nan'):.1f} |")
 
 
+def _exactly_placed(root: str):
+    """One noise-free run's returns placed with the exact trajectory and alignment: (the run's load(),
+    its LIDAR table L and truth table T, k (T's row of each return), the returns `ret`, their LIDAR
+    origins `org`, the pulses' exact boresight points `exact` (the truth hit range along each return's
+    direction) and `ok` (finite exact points)), all in the MRF."""
+    from hdtsim.core.lidar_schema import LIDAR_FILE, LIDAR_SCHEMA, LIDAR_TRUTH_FILE, LIDAR_TRUTH_SCHEMA
+    from hdtsim.core.schemas import read_table
+
+    X = load(root)
+    L = read_table(X.run.root / LIDAR_FILE, LIDAR_SCHEMA)
+    T = read_table(X.run.root / LIDAR_TRUTH_FILE, LIDAR_TRUTH_SCHEMA)
+    k = np.searchsorted(T["pulse"], L["pulse"])
+    T_bl = X.align_exact.poses["lidar"]
+    t = L["t_s"]
+    Pl = np.column_stack([L["x_l_m"], L["y_l_m"], L["z_l_m"]])
+    Rb, pb = X.exact.rotation_at(t), X.exact.position_at(t)
+    ret = Rb.apply(T_bl.apply(Pl)) + pb
+    org = Rb.apply(np.tile(T_bl.translation_m, (len(t), 1))) + pb
+    with np.errstate(invalid="ignore"):
+        exact = Rb.apply(T_bl.apply(Pl / np.linalg.norm(Pl, axis=1, keepdims=True) * T["hit_range_m"][k][:, None])) + pb
+    return X, L, T, k, ret, org, exact, np.all(np.isfinite(exact), axis=1)
+
+
 def footprint_diagnosis(roots: list[str]) -> None:
     """The experiments behind the footprint model (docs/pipeline.md, "Error budget"), on noise-free runs:
     each return re-ranged to its pulse's exact boresight range (truth/lidar_truth.parquet) and placed with
@@ -230,27 +253,14 @@ def footprint_diagnosis(roots: list[str]) -> None:
     their `map_frames` exact predecessors with the returns, with the exact boresight points of the same
     pulses, with only the returns whose range error exceeds 2 cm replaced by their exact points, and with
     the footprint model; printed: the lateral (x) correction's mean / RMS over all frame pairs (mm)."""
-    from hdtsim.core.lidar_schema import LIDAR_FILE, LIDAR_SCHEMA, LIDAR_TRUTH_FILE, LIDAR_TRUTH_SCHEMA
-    from hdtsim.core.schemas import read_table
     from hdtsim.pipeline.lidar_nav import frame_slices
     from hdtsim.pipeline.registration import make_target, register
     cfg = PipelineConfig().lidar_nav
     none = cfg.registration.model_copy(update={"footprint": "none"})
     rows: dict[str, list[float]] = {}
     for root in roots:
-        X = load(root)
-        L = read_table(X.run.root / LIDAR_FILE, LIDAR_SCHEMA)
-        T = read_table(X.run.root / LIDAR_TRUTH_FILE, LIDAR_TRUTH_SCHEMA)
-        k = np.searchsorted(T["pulse"], L["pulse"])
-        T_bl = X.align_exact.poses["lidar"]
+        X, L, T, k, ret, org, exact, ok = _exactly_placed(root)
         t = L["t_s"]
-        Pl = np.column_stack([L["x_l_m"], L["y_l_m"], L["z_l_m"]])
-        Rb, pb = X.exact.rotation_at(t), X.exact.position_at(t)
-        ret = Rb.apply(T_bl.apply(Pl)) + pb
-        org = Rb.apply(np.tile(T_bl.translation_m, (len(t), 1))) + pb
-        with np.errstate(invalid="ignore"):
-            exact = Rb.apply(T_bl.apply(Pl / np.linalg.norm(Pl, axis=1, keepdims=True) * T["hit_range_m"][k][:, None])) + pb
-        ok = np.all(np.isfinite(exact), axis=1)
         hit = np.column_stack([T["hit_x_mrf_m"], T["hit_y_mrf_m"], T["hit_z_mrf_m"]])[k]
         print(f"{root}: exact boresight points vs truth hit points: max {np.abs(exact[ok] - hit[ok]).max():.1e} m")
         big = ok & (np.abs(L["range_m"] - T["hit_range_m"][k]) > 0.02)
@@ -282,8 +292,6 @@ def footprint_pair_error(roots: list[str]) -> None:
     normals, as `register`); the corrected residual's error e = (m_p - m_q) - (b_p - b_q) compared with
     the two variance forms' σ: |b_p - b_q| (common) and √(b_p² + b_q²) (independent), pairs with offsets
     > 1 cm, mixed returns (|m| > 0.3 m: the echo from another surface than the boresight's) left out."""
-    from hdtsim.core.lidar_schema import LIDAR_FILE, LIDAR_SCHEMA, LIDAR_TRUTH_FILE, LIDAR_TRUTH_SCHEMA
-    from hdtsim.core.schemas import read_table
     from hdtsim.pipeline.lidar_nav import frame_slices
     from scipy.spatial import cKDTree
 
@@ -292,19 +300,8 @@ def footprint_pair_error(roots: list[str]) -> None:
     rc = cfg.registration
     rows = []
     for root in roots:
-        X = load(root)
-        L = read_table(X.run.root / LIDAR_FILE, LIDAR_SCHEMA)
-        T = read_table(X.run.root / LIDAR_TRUTH_FILE, LIDAR_TRUTH_SCHEMA)
-        k = np.searchsorted(T["pulse"], L["pulse"])
-        T_bl = X.align_exact.poses["lidar"]
+        X, L, T, k, ret, org, exact, ok = _exactly_placed(root)
         t = L["t_s"]
-        Pl = np.column_stack([L["x_l_m"], L["y_l_m"], L["z_l_m"]])
-        Rb, pb = X.exact.rotation_at(t), X.exact.position_at(t)
-        ret = Rb.apply(T_bl.apply(Pl)) + pb
-        org = Rb.apply(np.tile(T_bl.translation_m, (len(t), 1))) + pb
-        with np.errstate(invalid="ignore"):
-            exact = Rb.apply(T_bl.apply(Pl / np.linalg.norm(Pl, axis=1, keepdims=True) * T["hit_range_m"][k][:, None])) + pb
-        ok = np.all(np.isfinite(exact), axis=1)
         fr = [i[ok[i]] for _, i in frame_slices(t, L["frame"]) if len(i) >= cfg.min_returns]
         for j in range(1, len(fr)):
             m = np.concatenate(fr[max(0, j - cfg.map_frames):j])

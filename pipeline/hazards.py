@@ -212,39 +212,6 @@ def _row_normal_equations(Hz: np.ndarray, n: int, sel: np.ndarray, r: int, A1: n
 
 
 @njit(cache=True)
-def _kth_smallest(a: np.ndarray, n: int, k: int) -> float:
-    """The k-th smallest (0-based) of a[:n], by quickselect (reorders a[:n]: afterwards a[k+1:n] >= it)."""
-    lo, hi = 0, n - 1
-    while lo < hi:
-        mid = (lo + hi) // 2
-        # median of three as the pivot
-        if a[mid] < a[lo]:
-            a[mid], a[lo] = a[lo], a[mid]
-        if a[hi] < a[lo]:
-            a[hi], a[lo] = a[lo], a[hi]
-        if a[hi] < a[mid]:
-            a[hi], a[mid] = a[mid], a[hi]
-        pivot = a[mid]
-        i, j = lo, hi
-        while i <= j:
-            while a[i] < pivot:
-                i += 1
-            while a[j] > pivot:
-                j -= 1
-            if i <= j:
-                a[i], a[j] = a[j], a[i]
-                i += 1
-                j -= 1
-        if k <= j:
-            hi = j
-        elif k >= i:
-            lo = i
-        else:
-            break
-    return a[k]
-
-
-@njit(cache=True)
 def _trimmed_selection_rows(Hz: np.ndarray, plane: np.ndarray, valid: np.ndarray, keep_n: np.ndarray,
                             rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For row rows[r] of (N, m) Hz / valid / keep_n (and row r of the (len(rows), m) plane): the
@@ -313,7 +280,7 @@ def _normal_equations_rows(Hz: np.ndarray, sel: np.ndarray, A1: np.ndarray, rows
 @njit(cache=True, nogil=True)
 def _kth_smallest_in(a: np.ndarray, lo: int, hi: int, k: int) -> float:
     """The k-th smallest (0-based) of a[:n] given that a[lo:hi + 1] holds it and every value before lo
-    (after hi) is below (not below) the ones in it: quickselect on a[lo:hi + 1] (_kth_smallest's)."""
+    (after hi) is below (not below) the ones in it: quickselect (median-of-three pivot) on a[lo:hi + 1]."""
     while lo < hi:
         mid = (lo + hi) // 2
         if a[mid] < a[lo]:
@@ -340,6 +307,12 @@ def _kth_smallest_in(a: np.ndarray, lo: int, hi: int, k: int) -> float:
         else:
             break
     return a[k]
+
+
+@njit(cache=True, nogil=True)
+def _kth_smallest(a: np.ndarray, n: int, k: int) -> float:
+    """The k-th smallest (0-based) of a[:n], by quickselect (reorders a[:n]: afterwards a[k+1:n] >= it)."""
+    return _kth_smallest_in(a, 0, n - 1, k)
 
 
 @njit(cache=True, nogil=True)

@@ -18,7 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
-from hdtsim.core.cpus import cpu_share, idle_cpus, usable_cpus
+from hdtsim.core.cpus import cpu_share, idle_cpus
 
 
 def thread_cap() -> int:
@@ -29,10 +29,11 @@ def thread_cap() -> int:
 
 
 def thread_workers(n_jobs: int) -> int:
-    """Threads for `n_jobs` independent jobs: min(jobs, usable CPUs, the thread cap, idle CPUs rounded);
-    1 (run here) where that is under 2. Idle CPUs are measured only when the others allow 2 or more."""
+    """Threads for `n_jobs` independent jobs: min(jobs, the CPU share (the usable CPUs, at most a campaign
+    worker's share), the thread cap, idle CPUs rounded); 1 (run here) where that is under 2. Idle CPUs
+    are measured only when the others allow 2 or more."""
     ids, share = cpu_share()  # the affinity mask, at most a campaign worker's share (HDTSIM_WORKER_THREADS)
-    n = min(int(n_jobs), usable_cpus(), share, thread_cap())
+    n = min(int(n_jobs), share, thread_cap())
     if n < 2:
         return 1
     idle = idle_cpus(cpu_ids=ids)

@@ -31,6 +31,13 @@ from hdtsim.targets.config import TargetConfig
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _python(code: str, timeout: float) -> subprocess.CompletedProcess:
+    """`code` in a fresh interpreter that imports this checkout's hdtsim (what a user's first command
+    pays), its output captured."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=timeout)
+
+
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
     raw = yaml.safe_load((ROOT / "campaign/scenarios/small.yaml").read_text())
@@ -174,8 +181,7 @@ def test_a_scan_record_imports_neither_pandas_nor_the_chain_nor_matplotlib(tmp_p
         "from hdtsim.campaign.runner import _stage_inputs_of, stage_names\n"
         "assert {n: _stage_inputs_of(n) for n in stage_names()}.keys() == "
         "{'target', 'simulate', 'scan', 'digicam', 'process', 'validate'}\n")
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    res = _python(code, timeout=120)
     assert res.returncode == 0, res.stderr
     assert "IMPORTED []" in res.stdout, res.stdout
 
@@ -198,8 +204,7 @@ def test_a_scan_of_a_cached_target_imports_no_cad_kernel(tmp_path, small_run):
         "except SystemExit as e:\n"
         "    assert not e.code, e.code\n"
         "print('IMPORTED', [m for m in ('cadquery', 'OCP', 'matplotlib', 'pandas') if m in sys.modules])\n")
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    res = _python(code, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     import json
     assert json.loads((tmp_path / "run" / "manifest.json").read_text())["extra"]["target_cached"] is True

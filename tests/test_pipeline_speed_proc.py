@@ -84,8 +84,7 @@ def test_lts_plane_fit_of_c_and_fortran_rows_are_the_same():
 
 # ------------------------------------------------------------------------------------ parallel.py
 def test_thread_workers_respects_the_cap_the_cpus_and_the_idle_cpus(monkeypatch):
-    monkeypatch.setattr(par, "usable_cpus", lambda: 4)
-    monkeypatch.setattr(par, "cpu_share", lambda: ([0, 1, 2, 3], 4))
+    monkeypatch.setattr(par, "cpu_share", lambda: ([0, 1, 2, 3], 4))  # 4 usable CPUs, all this process's share
     monkeypatch.setattr(par, "thread_cap", lambda: 4)
     monkeypatch.setattr(par, "idle_cpus", lambda cpu_ids=None: 3.7)
     assert par.thread_workers(4) == 4 and par.thread_workers(3) == 3 and par.thread_workers(1) == 1
